@@ -1,0 +1,19 @@
+"""Environments of mgap-jax: the physics models and the learning problems built on them.
+
+Installed as ``mgap_jax.envs`` so that a user's own ``envs`` package cannot collide with it.
+``PROBLEMS`` maps a problem name (the ``[problem] name`` of a configuration) to the function that
+builds it from its configuration table.
+"""
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from . import thermal
+
+PROBLEMS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
+    "thermal": thermal.build,
+}
+
+DESCRIPTIONS = {
+    "thermal": "thermal location for autonomous soaring in Allen's updraft field (Ch. X)",
+}

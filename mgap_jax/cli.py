@@ -1,0 +1,147 @@
+"""The ``mgap`` command: run presets or config files, list them, redraw a run's figures.
+
+Errors in what the user gave (a config key, a preset name, an output directory) are reported in
+one line naming the problem, with exit status 2 and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+class _Bar:
+    """A tqdm progress bar per level: episodes learned, regions, current success."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bar = None
+
+    def level(self, level: int, n_regions: int, total_episodes: int) -> None:
+        self.close()
+        if self.quiet:
+            return
+        from tqdm import tqdm
+
+        label = f"level {level} ({n_regions} ROI{'s' if n_regions > 1 else ''})"
+        self.bar = tqdm(total=total_episodes, desc=label, unit="ep", leave=True,
+                        dynamic_ncols=True, file=sys.stderr)
+
+    def advance(self, episodes: int, success: float) -> None:
+        if self.bar is not None:
+            self.bar.update(episodes)
+            self.bar.set_postfix(success=f"{100 * success:.1f}%")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _default_out(name: str) -> Path:
+    return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _run(args) -> int:
+    from mgap_jax import driver, presets, report, results
+
+    config = presets.resolve(args.config)
+    changes = {}
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.seeds is not None:
+        changes["seeds"] = args.seeds
+    if changes:
+        config = config.replace(run=changes)
+    if args.episodes is not None:
+        config = config.replace(budget={"episodes": args.episodes})
+    out = Path(args.out) if args.out else _default_out(config.name or "run")
+    results.check_target(out, args.force)
+    problem = driver.build_problem(config)
+    bar = _Bar(args.quiet)
+    try:
+        result = driver.run(config, problem=problem, progress=bar)
+    finally:
+        bar.close()
+    path = results.save(result, out, force=args.force, figures=not args.no_figures)
+    if not args.quiet:
+        print(report.text_table(result))
+        print(f"run directory: {path}")
+    return 0
+
+
+def _list(args) -> int:
+    from mgap_jax import presets
+    from mgap_jax.envs import DESCRIPTIONS
+
+    print("problems:")
+    for name, text in DESCRIPTIONS.items():
+        print(f"  {name:<20} {text}")
+    print("presets (mgap run NAME):")
+    for name in presets.names():
+        print(f"  {name:<20} {presets.describe(name)}")
+    return 0
+
+
+def _plot(args) -> int:
+    from mgap_jax import plots, results
+
+    result = results.load(args.run_dir)
+    out = Path(args.out) if args.out else Path(args.run_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = plots.draw_all(result, out)
+    if not args.quiet:
+        for name in names:
+            print(out / name)
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(
+        prog="mgap",
+        description="MGAP: Q-learning with multi-resolution discretization (AAG), GA function "
+        "approximation and policy comparison (PC).",
+    )
+    commands = top.add_subparsers(dest="command", required=True)
+
+    run = commands.add_parser("run", help="run a preset or a TOML config file")
+    run.add_argument("config", metavar="NAME_OR_CONFIG", help="preset name or path to a .toml")
+    run.add_argument("--out", help="run directory to write (default runs/NAME-TIMESTAMP)")
+    run.add_argument("--seed", type=int, help="first seed (run.seed)")
+    run.add_argument("--seeds", type=int, help="number of seeds, learned as one batch")
+    run.add_argument("--episodes", type=int, help="episode budget per level and ROI")
+    run.add_argument("--force", action="store_true", help="replace a non-empty --out")
+    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    run.set_defaults(handler=_run)
+
+    listing = commands.add_parser("list", help="list problems and presets")
+    listing.set_defaults(handler=_list)
+
+    plot = commands.add_parser("plot", help="redraw the figures of a run directory")
+    plot.add_argument("run_dir", metavar="RUN_DIR")
+    plot.add_argument("--out", help="where to write the figures (default: the run directory)")
+    plot.add_argument("--quiet", action="store_true")
+    plot.set_defaults(handler=_plot)
+    return top
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    from mgap_jax.config import ConfigError
+
+    try:
+        return args.handler(args)
+    except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as error:
+        message = str(error).splitlines()[0] if str(error) else type(error).__name__
+        print(f"mgap: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("mgap: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

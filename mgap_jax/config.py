@@ -1,0 +1,331 @@
+"""Run configuration: frozen dataclasses read from TOML, validated with messages naming the key.
+
+A configuration has the sections ``[problem]`` (handed to the problem, which validates its own
+keys), ``[learning]``, ``[aag]``, ``[pc]``, ``[budget]`` and ``[run]``. Unknown keys, wrong types
+and out-of-range values raise :class:`ConfigError` naming the key, e.g.
+``learning.alpha: expected a number in (0, 1], got 2.0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range."""
+
+
+def check(predicate: Callable[[Any], bool], expected: str) -> dict:
+    """Field metadata: ``predicate(value)`` must hold, else the message says ``expected``."""
+    return {"check": predicate, "expected": expected}
+
+
+def _type_name(tp) -> str:
+    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(
+        tp, str(tp)
+    )
+
+
+def _coerce(value: Any, tp, name: str) -> Any:
+    """Check ``value`` against the annotation ``tp`` (int, float, bool, str, tuples, unions)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        errors = []
+        for option in typing.get_args(tp):
+            if option is type(None):
+                if value is None:
+                    return None
+                continue
+            try:
+                return _coerce(value, option, name)
+            except ConfigError as error:
+                errors.append(str(error).split(": ", 1)[1])
+        raise ConfigError(f"{name}: {' or '.join(errors)}")
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{name}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{name}: expected a list of {len(args)}, got {len(value)} entries")
+        return tuple(_coerce(v, a, f"{name}[{i}]") for i, (v, a) in enumerate(zip(value, args,
+                                                                                  strict=True)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+        return value
+    if tp is typing.Any:
+        return value
+    raise TypeError(f"unsupported annotation {tp!r} for {name}")
+
+
+def from_mapping(cls, data: Mapping[str, Any] | None, section: str):
+    """Build the frozen dataclass ``cls`` from ``data``, rejecting unknown keys and bad values."""
+    data = dict(data or {})
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"{section}.{unknown[0]}: unknown key (expected one of {', '.join(sorted(known))})"
+        )
+    values = {}
+    for name, spec in known.items():
+        key = f"{section}.{name}"
+        if name not in data:
+            if spec.default is dataclasses.MISSING and spec.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key}: missing (required)")
+            continue
+        value = _coerce(data[name], hints[name], key)
+        rule = spec.metadata.get("check")
+        if rule is not None and value is not None and not rule(value):
+            raise ConfigError(f"{key}: expected {spec.metadata['expected']}, got {value!r}")
+        values[name] = value
+    return cls(**values)
+
+
+def to_mapping(obj) -> dict[str, Any]:
+    """A dataclass as plain TOML-ready values (tuples become lists, ``None`` is left out)."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if value is None:
+            continue
+        out[f.name] = _plain(value)
+    return out
+
+
+def _plain(value):
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+_positive = check(lambda v: v > 0, "a positive number")
+_unit_interval = check(lambda v: 0 <= v <= 1, "a number in [0, 1]")
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """Q-learning (SPEC 1). ``epsilon`` is the probability of a random action."""
+
+    alpha: float = field(default=0.01, metadata=check(lambda v: 0 < v <= 1, "a number in (0, 1]"))
+    gamma: float = field(default=0.7, metadata=_unit_interval)
+    gamma_start: float | None = field(default=None, metadata=_unit_interval)
+    gamma_episodes: int = field(default=0, metadata=check(lambda v: v >= 0, "an integer >= 0"))
+    epsilon_start: float = field(default=1.0, metadata=_unit_interval)
+    epsilon_end: float = field(default=1.0, metadata=_unit_interval)
+    epsilon_episodes: int = field(default=0, metadata=check(lambda v: v >= 0, "an integer >= 0"))
+    max_steps: int = field(
+        default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: 4 x sum of grid shape)")
+    )
+    boundary_reward: float = -1.0
+    goal_reward: float = 20.0
+    chunk: int = field(default=16384, metadata=check(lambda v: v >= 16, "an integer >= 16"))
+    items_in_parallel: int = field(
+        default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: one after another)")
+    )
+
+
+@dataclass(frozen=True)
+class AAGConfig:
+    """Multi-resolution discretization around Regions Of Interest (SPEC 3)."""
+
+    enabled: bool = True
+    levels: int = field(default=3, metadata=check(lambda v: v >= 1, "an integer M >= 1"))
+    gf: float = field(
+        default=0.2,
+        metadata=check(
+            lambda v: 0 < v < 1 and abs(1 / v - round(1 / v)) < 1e-9,
+            "a factor gf in (0, 1) with 1/gf an integer",
+        ),
+    )
+    gw: float | None = field(
+        default=None, metadata=check(lambda v: 0 < v <= 1, "a goal-range factor in (0, 1]")
+    )
+    cluster_method: str = field(
+        default="inconsistent",
+        metadata=check(lambda v: v in ("inconsistent", "distance"), '"inconsistent" or "distance"'),
+    )
+    cluster_cutoff: float = field(default=1.0, metadata=_positive)
+    cluster_depth: int = field(default=2, metadata=check(lambda v: v >= 1, "an integer >= 1"))
+
+
+@dataclass(frozen=True)
+class PCConfig:
+    """Policy comparison and Monte-Carlo performance as the stopping rule (SPEC 5)."""
+
+    enabled: bool = True
+    every: int = field(default=200, metadata=check(lambda v: v >= 1, "a positive integer"))
+    rollouts: int = field(default=500, metadata=check(lambda v: v >= 1, "a positive integer"))
+    max_policy_change: float = field(default=0.05, metadata=_unit_interval)
+    min_success: float = field(default=0.98, metadata=_unit_interval)
+
+
+@dataclass(frozen=True)
+class BudgetConfig:
+    """Episode budget per level and per ROI (5000 in the dissertation)."""
+
+    episodes: int = field(default=5000, metadata=check(lambda v: v >= 1, "a positive budget"))
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Seeds, precision and the final evaluation."""
+
+    seed: int = field(default=0, metadata=check(lambda v: v >= 0, "an integer >= 0"))
+    seeds: int = field(default=1, metadata=check(lambda v: v >= 1, "a positive integer"))
+    dtype: str = field(
+        default="float32",
+        metadata=check(lambda v: v in ("float32", "float64"), '"float32" or "float64"'),
+    )
+    final_rollouts: int = field(
+        default=1000, metadata=check(lambda v: v >= 1, "a positive integer")
+    )
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole run. ``problem`` is the raw ``[problem]`` table, validated by the problem."""
+
+    problem: Mapping[str, Any]
+    learning: LearningConfig = LearningConfig()
+    aag: AAGConfig = AAGConfig()
+    pc: PCConfig = PCConfig()
+    budget: BudgetConfig = BudgetConfig()
+    run: RunConfig = RunConfig()
+    name: str = ""
+    description: str = ""
+
+    @property
+    def components(self) -> list[str]:
+        out = []
+        if self.pc.enabled:
+            out.append("PC")
+        if self.aag.enabled:
+            out.append("AAG")
+        return out
+
+    def replace(self, **sections) -> Config:
+        """A copy with some sections' keys changed: ``replace(run={"seeds": 8})``."""
+        merged = to_dict(self)
+        for section, changes in sections.items():
+            if section in ("name", "description"):
+                merged[section] = changes
+                continue
+            merged.setdefault(section, {}).update(changes)
+        return from_dict(merged)
+
+
+_SECTIONS = {
+    "learning": LearningConfig,
+    "aag": AAGConfig,
+    "pc": PCConfig,
+    "budget": BudgetConfig,
+    "run": RunConfig,
+}
+
+
+def from_dict(data: Mapping[str, Any]) -> Config:
+    """A :class:`Config` from nested mappings (as read from TOML)."""
+    data = dict(data)
+    unknown = sorted(set(data) - set(_SECTIONS) - {"problem", "name", "description"})
+    if unknown:
+        raise ConfigError(
+            f"{unknown[0]}: unknown section (expected problem, {', '.join(_SECTIONS)})"
+        )
+    problem = data.get("problem")
+    if not isinstance(problem, Mapping) or "name" not in problem:
+        raise ConfigError("problem.name: missing (required: which problem to learn)")
+    texts = {}
+    for key in ("name", "description"):
+        texts[key] = data.get(key, "")
+        if not isinstance(texts[key], str):
+            raise ConfigError(f"{key}: expected a string, got {texts[key]!r}")
+    sections = {}
+    for key, cls in _SECTIONS.items():
+        value = data.get(key, {})
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key}: expected a table of keys, got {value!r}")
+        sections[key] = from_mapping(cls, value, key)
+    return Config(problem=dict(problem), **texts, **sections)
+
+
+def to_dict(config: Config) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "name": config.name,
+        "description": config.description,
+        "problem": _plain(dict(config.problem)),
+    }
+    for key in _SECTIONS:
+        out[key] = to_mapping(getattr(config, key))
+    return out
+
+
+def load(path: str | Path) -> Config:
+    """Read a TOML configuration file."""
+    path = Path(path)
+    try:
+        with path.open("rb") as stream:
+            data = tomllib.load(stream)
+    except FileNotFoundError:
+        raise ConfigError(f"config: no such file {str(path)!r}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"config: {path} is not valid TOML ({error})") from None
+    data.setdefault("name", path.stem)
+    return from_dict(data)
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def dumps(config: Config) -> str:
+    """The configuration as TOML text (readable back by :func:`load`)."""
+    data = to_dict(config)
+    lines = [
+        f"name = {_toml_value(data.pop('name'))}",
+        f"description = {_toml_value(data.pop('description'))}",
+        "",
+    ]
+    for section, values in data.items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in values.items())
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,148 @@
+"""The final multi-resolution controller (SPEC 3, last bullet).
+
+At a state, the controller uses the finest level whose region contains it: it takes the greedy
+action of that region's nearest vertex and moves by that level's spacing. A rollout succeeds on
+reaching a *terminal* goal vertex: a pseudo-goal of a region that no finer region covers (the
+finest goal of its branch of the region tree); it fails on leaving the whole space or on running
+out of steps. All regions of all levels are concatenated into flat tables, so a step is a few
+gathers and a rollout batch is one vmapped loop.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mgap_jax.qlearning import uniform_index
+
+
+class ControllerTables(NamedTuple):
+    """Flat tables of every region (``R`` regions, ``T`` vertices in all)."""
+
+    lower: jax.Array  # (R, N)
+    upper: jax.Array  # (R, N)
+    spacing: jax.Array  # (R, N)
+    shape: jax.Array  # (R, N) int32
+    offset: jax.Array  # (R,) int32, first flat vertex of each region
+    depth: jax.Array  # (R,) int32, the region's level
+    terminal: jax.Array  # (T,) bool
+    space_lower: jax.Array  # (N,)
+    space_upper: jax.Array  # (N,)
+    starts: jax.Array  # (S,) flat indices (region 0) of the non-terminal level-1 vertices
+    start_points: jax.Array  # (S, N)
+
+
+def _locate(tables: ControllerTables, point):
+    tol = 1e-6 * jnp.maximum(tables.upper - tables.lower, 1.0)
+    inside = jnp.all((point >= tables.lower - tol) & (point <= tables.upper + tol), axis=-1)
+    # The deepest region containing the point; the first of equals.
+    score = jnp.where(inside, tables.depth, -1)
+    region = jnp.argmax(score)
+    steps = jnp.rint((point - tables.lower[region]) / tables.spacing[region]).astype(jnp.int32)
+    steps = jnp.clip(steps, 0, tables.shape[region] - 1)
+    flat = 0
+    for axis in range(point.shape[0]):
+        flat = flat * tables.shape[region, axis] + steps[axis]
+    return region, tables.offset[region] + flat
+
+
+def rollout(tables: ControllerTables, q: jax.Array, start, max_steps: int):
+    """One greedy rollout from the point ``start``; returns (success, steps, final point)."""
+
+    def cond(carry):
+        _, steps, status = carry
+        return (status == 0) & (steps < max_steps)
+
+    def body(carry):
+        point, steps, _ = carry
+        region, vertex = _locate(tables, point)
+        action = jnp.argmax(q[vertex])
+        axis = action // 2
+        direction = 2 * (action % 2) - 1
+        step = jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0)
+        moved = point + step * tables.spacing[region]
+        tol = 1e-6 * jnp.maximum(tables.space_upper - tables.space_lower, 1.0)
+        outside = jnp.any((moved < tables.space_lower - tol) | (moved > tables.space_upper + tol))
+        _, reached = _locate(tables, moved)
+        status = jnp.where(outside, -1, jnp.where(tables.terminal[reached], 1, 0))
+        return jnp.where(outside, point, moved), steps + 1, status
+
+    _, start_vertex = _locate(tables, start)
+    status0 = jnp.where(tables.terminal[start_vertex], 1, 0)
+    point, steps, status = jax.lax.while_loop(cond, body, (start, jnp.int32(0), status0))
+    return status == 1, steps, point
+
+
+@jax.jit
+def _success_batch(tables: ControllerTables, q, keys, max_steps, n_starts_dummy):
+    def per_run(run_q, key):
+        draws = jax.random.uniform(key, n_starts_dummy.shape, tables.lower.dtype)
+        picks = uniform_index(draws, tables.starts.shape[0])
+        points = tables.start_points[picks]
+        ok, _, _ = jax.vmap(lambda p: rollout(tables, run_q, p, max_steps))(points)
+        return jnp.mean(ok.astype(tables.lower.dtype))
+
+    return jax.vmap(per_run)(q, keys)
+
+
+class Controller:
+    """The multi-resolution greedy controller of a finished run (one per run of the batch)."""
+
+    def __init__(self, tables: ControllerTables, q: jax.Array, max_steps: int):
+        self.tables = tables
+        self.q = q  # (B, T, 2N)
+        self.max_steps = max_steps
+
+    @classmethod
+    def from_result(cls, result, dtype=None) -> Controller:
+        regions = result.regions
+        dtype = dtype or (jnp.float64 if result.config.run.dtype == "float64" else jnp.float32)
+        offsets = np.cumsum([0] + [r.grid.size for r in regions])[:-1]
+        position = {(r.level, r.index): i for i, r in enumerate(regions)}
+        terminal = []
+        for region in regions:
+            covered = np.zeros(region.grid.size, bool)
+            for child in regions:
+                if child.level == region.level + 1 and child.parent == region.index:
+                    covered |= child.grid.contains(region.grid.vertices())
+            terminal.append(region.goal & ~covered)
+        del position
+        first = regions[0]
+        starts = np.flatnonzero(~terminal[0])
+        problem = result.problem
+        tables = ControllerTables(
+            lower=jnp.asarray([r.grid.lower for r in regions], dtype),
+            upper=jnp.asarray([r.grid.upper for r in regions], dtype),
+            spacing=jnp.asarray([r.grid.spacing for r in regions], dtype),
+            shape=jnp.asarray([r.grid.shape for r in regions], jnp.int32),
+            offset=jnp.asarray(offsets, jnp.int32),
+            depth=jnp.asarray([r.level for r in regions], jnp.int32),
+            terminal=jnp.asarray(np.concatenate(terminal)),
+            space_lower=jnp.asarray(problem["lower"], dtype),
+            space_upper=jnp.asarray(problem["upper"], dtype),
+            starts=jnp.asarray(starts, jnp.int32),
+            start_points=jnp.asarray(first.grid.coordinates(starts), dtype),
+        )
+        q = jnp.asarray(np.concatenate([r.q for r in regions], axis=1), dtype)
+        levels = {}
+        for r in regions:
+            levels[r.level] = max(levels.get(r.level, 0), r.max_steps)
+        return cls(tables, q, int(sum(levels.values())))
+
+    def success(self, keys, n_starts: int = 1000) -> np.ndarray:
+        """``(B,)`` success from ``n_starts`` random non-terminal level-1 vertices per run."""
+        if self.tables.starts.shape[0] == 0:
+            return np.ones(self.q.shape[0])
+        out = _success_batch(self.tables, self.q, keys, self.max_steps, jnp.zeros(n_starts))
+        return np.asarray(out, np.float64)
+
+    def rollout(self, start, run: int = 0, max_steps: int | None = None):
+        """One greedy rollout of run ``run`` from the point ``start`` (for figures and checks)."""
+        point = jnp.asarray(start, self.tables.lower.dtype)
+        ok, steps, final = jax.jit(rollout, static_argnums=3)(
+            self.tables, self.q[run], point, max_steps or self.max_steps
+        )
+        return bool(ok), int(steps), np.asarray(final)

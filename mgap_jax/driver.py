@@ -1,0 +1,393 @@
+"""The MGAP driver: levels, regions of interest, learning blocks and pauses.
+
+The host orchestrates, the device computes (DESIGN.md). For each level the driver builds the
+regions' tables (one batched physics call per region), then alternates compiled learning blocks of
+``pc.every`` episodes for every run and region at once with pauses. At a pause it extracts the
+greedy policy (from the action values, or from an approximation of them when a
+:class:`PolicySource` is plugged in), measures the policy change and the Monte-Carlo success,
+and stops a region of a run when both PC criteria hold or its episode budget is spent. When a
+level is done its pseudo-goals are clustered into Regions Of Interest, each refined at
+``h^{j+1} = gf h^j`` with the action values carried over (SPEC 3).
+
+Components: ``pc.enabled`` switches the stopping rule (without it every region learns its whole
+budget, and the pauses only record the success curve); ``aag.enabled`` switches refinement (without
+it there is one level). A GA (issue 3) plugs in as a :class:`PolicySource`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mgap_jax import controller as controller_module
+from mgap_jax import policy as pc
+from mgap_jax import qlearning as ql
+from mgap_jax import regions as roi
+from mgap_jax.config import Config, ConfigError
+from mgap_jax.grids import Grid
+from mgap_jax.problem import GridProblem
+from mgap_jax.results import LevelRecord, RegionRecord, Result
+
+
+class PolicySource(Protocol):
+    """Where the pause's greedy policy comes from (the GA's approximation plugs in here)."""
+
+    def __call__(self, level: int, regions: Sequence[Grid], q: np.ndarray, visits: np.ndarray,
+                 key) -> np.ndarray:
+        """Action values ``(B, R, V, 2N)`` whose argmax is the policy at the pause."""
+
+
+@dataclass
+class _Region:
+    """A region to learn on the current level (host side)."""
+
+    grid: Grid
+    parent: int | None
+    goal: np.ndarray
+    metric: np.ndarray
+    sink: np.ndarray
+    q0: np.ndarray  # (B, V, A) initial action values
+
+
+class Progress(Protocol):
+    def level(self, level: int, n_regions: int, total_episodes: int) -> None: ...
+    def advance(self, episodes: int, success: float) -> None: ...
+    def close(self) -> None: ...
+
+
+def build_problem(config: Config) -> GridProblem:
+    """The problem named by ``config.problem``."""
+    from mgap_jax.envs import PROBLEMS
+
+    name = config.problem.get("name")
+    if name not in PROBLEMS:
+        raise ConfigError(
+            f"problem.name: unknown problem {name!r} (expected one of {', '.join(PROBLEMS)})"
+        )
+    return PROBLEMS[name](config.problem)
+
+
+def _dtype(config: Config):
+    if config.run.dtype == "float64":
+        if not jax.config.jax_enable_x64:
+            raise ConfigError(
+                "run.dtype: float64 needs 64-bit JAX (set JAX_ENABLE_X64=1 or "
+                "jax.config.update('jax_enable_x64', True) before running)"
+            )
+        return jnp.float64
+    return jnp.float32
+
+
+def _region_tables(regions: Sequence[_Region], n_vertices: int, dtype) -> ql.RegionTables:
+    def pad(values, fill):
+        out = np.full((n_vertices,) + values.shape[1:], fill, dtype=values.dtype)
+        out[: values.shape[0]] = values
+        return out
+
+    rows = []
+    for region in regions:
+        starts = np.flatnonzero(~region.goal).astype(np.int32)
+        rows.append(
+            ql.RegionTables(
+                metric=pad(region.metric.astype(np.float64), 0.0),
+                goal=pad(region.goal, False),
+                sink=pad(region.sink, False),
+                coords=pad(region.grid.vertices(), 0.0),
+                starts=pad(starts, 0),
+                n_starts=np.int32(len(starts)),
+                shape=np.asarray(region.grid.shape, np.int32),
+                strides=np.asarray(region.grid.strides, np.int32),
+            )
+        )
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *rows)
+    return stacked._replace(
+        metric=jnp.asarray(stacked.metric, dtype),
+        coords=jnp.asarray(stacked.coords, dtype),
+        goal=jnp.asarray(stacked.goal),
+        sink=jnp.asarray(stacked.sink),
+        starts=jnp.asarray(stacked.starts),
+        n_starts=jnp.asarray(stacked.n_starts),
+        shape=jnp.asarray(stacked.shape),
+        strides=jnp.asarray(stacked.strides),
+    )
+
+
+def _max_steps(config: Config, grid: Grid) -> int:
+    return config.learning.max_steps or 4 * sum(grid.shape)
+
+
+def _learn_spec(config: Config, problem: GridProblem) -> ql.LearnSpec:
+    learning = config.learning
+    return ql.LearnSpec(
+        reward=problem.reward,
+        epsilon_episodes=learning.epsilon_episodes,
+        gamma_episodes=learning.gamma_episodes,
+        block_episodes=config.pc.every,
+        chunk=learning.chunk,
+        items_in_parallel=learning.items_in_parallel or None,
+    )
+
+
+def _learn_params(config: Config, problem: GridProblem, level: int, regions, n_runs: int,
+                  dtype) -> ql.LearnParams:
+    learning = config.learning
+    n_regions = len(regions)
+
+    def full(value):
+        return jnp.full((n_runs, n_regions), value, dtype)
+
+    gamma_start = learning.gamma if learning.gamma_start is None else learning.gamma_start
+    max_steps = np.array([_max_steps(config, r.grid) for r in regions], np.int32)
+    return ql.LearnParams(
+        alpha=full(learning.alpha),
+        goal_value=full(problem.goal.value),
+        boundary_reward=full(learning.boundary_reward),
+        goal_reward=full(learning.goal_reward),
+        sink_scale=full(problem.sink_scale(level, config.aag.gf)),
+        epsilon_start=full(learning.epsilon_start),
+        epsilon_end=full(learning.epsilon_end),
+        gamma_start=full(gamma_start),
+        gamma_end=full(learning.gamma),
+        max_steps=jnp.broadcast_to(jnp.asarray(max_steps), (n_runs, n_regions)),
+    )
+
+
+@jax.jit
+def _fold_path(seeds, path):
+    def one(seed):
+        key = jax.random.key(seed)
+        for i in range(path.shape[0]):
+            key = jax.random.fold_in(key, path[i])
+        return key
+
+    return jax.vmap(one)(seeds)
+
+
+def _keys(seeds: Sequence[int], *path: int):
+    """``(B,)`` keys: each run's seed key folded with ``path`` (independent of the batch)."""
+    return _fold_path(jnp.asarray(seeds, jnp.uint32), jnp.asarray(path, jnp.uint32))
+
+
+def _item_keys(seeds, level: int, n_regions: int, pause: int, purpose: int):
+    """``(B, R)`` keys of one pause of one level (``purpose``: 0 learning, 1 rollouts)."""
+    return jnp.stack(
+        [_keys(seeds, level, region, pause, purpose) for region in range(n_regions)], axis=1
+    )
+
+
+def learn_level(config: Config, problem: GridProblem, level: int, regions: list[_Region],
+                seeds: Sequence[int], *, policy_source: PolicySource | None = None,
+                progress: Progress | None = None) -> list[RegionRecord]:
+    """Learn every region of one level for every run; returns one record per region."""
+    dtype = _dtype(config)
+    n_runs, n_regions = len(seeds), len(regions)
+    n_actions = 2 * problem.ndim
+    n_vertices = max(r.grid.size for r in regions)
+    tables = _region_tables(regions, n_vertices, dtype)
+    spec = _learn_spec(config, problem)
+    params = _learn_params(config, problem, level, regions, n_runs, dtype)
+
+    q0 = np.zeros((n_runs, n_regions, n_vertices, n_actions))
+    for r, region in enumerate(regions):
+        q0[:, r, : region.grid.size] = region.q0
+    fresh = ql.init_state(n_vertices, n_actions, dtype)
+    state = jax.tree_util.tree_map(
+        lambda a: jnp.array(np.broadcast_to(a, (n_runs, n_regions) + a.shape)), fresh
+    )
+    state = state._replace(q=jnp.asarray(q0, dtype))
+
+    budget = config.budget.episodes
+    every = config.pc.every
+    active = np.ones((n_runs, n_regions), bool)
+    episodes = np.zeros((n_runs, n_regions), np.int32)
+    stopped_by = np.full((n_runs, n_regions), "budget", dtype=object)
+    previous = jnp.zeros((n_runs, n_regions, n_vertices), jnp.int32)
+    last_success = np.zeros((n_runs, n_regions))
+    last_change = np.ones((n_runs, n_regions))
+    history: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    if progress is not None:
+        progress.level(level, n_regions, budget * n_regions * n_runs)
+
+    pause = 0
+    while active.any():
+        target = np.where(active, np.minimum(episodes + every, budget), episodes)
+        keys = _item_keys(seeds, level, n_regions, pause, 0)
+        state = ql.learn_batch(spec, tables, params, state, keys, jnp.asarray(target, jnp.int32))
+        q_for_policy = state.q
+        if policy_source is not None:
+            q_for_policy = jnp.asarray(
+                policy_source(level, [r.grid for r in regions], np.asarray(state.q),
+                              np.asarray(state.visits), keys),
+                dtype,
+            )
+        evaluation = pc.evaluate_batch(
+            tables, q_for_policy, previous, params.max_steps,
+            _item_keys(seeds, level, n_regions, pause, 1), config.pc.rollouts,
+        )
+        new_episodes = np.asarray(state.episodes)
+        success = np.asarray(evaluation.success, np.float64)
+        change = np.asarray(evaluation.policy_change, np.float64)
+        history.append(
+            (
+                np.where(active, new_episodes, -1),
+                np.where(active, success, np.nan),
+                np.where(active, change, np.nan),
+            )
+        )
+        if progress is not None:
+            done_now = int((new_episodes - episodes)[active].sum())
+            progress.advance(done_now, float(np.mean(success[active])))
+        met = np.zeros_like(active)
+        if config.pc.enabled:
+            met = np.asarray(
+                pc.criteria_met(
+                    evaluation, jnp.asarray(pause == 0),
+                    max_policy_change=config.pc.max_policy_change,
+                    min_success=config.pc.min_success,
+                )
+            )
+        last_success = np.where(active, success, last_success)
+        last_change = np.where(active, change, last_change)
+        stopped_by = np.where(active & met, "criteria", stopped_by)
+        episodes = new_episodes
+        finished = active & (met | (episodes >= budget))
+        previous = jnp.where(jnp.asarray(active)[..., None], evaluation.policy, previous)
+        active = active & ~finished
+        pause += 1
+
+    q = np.asarray(state.q)
+    visits = np.asarray(state.visits)
+    hist_episodes = np.stack([h[0] for h in history])
+    hist_success = np.stack([h[1] for h in history])
+    hist_change = np.stack([h[2] for h in history])
+    records = []
+    for r, region in enumerate(regions):
+        size = region.grid.size
+        records.append(
+            RegionRecord(
+                level=level,
+                index=r,
+                parent=region.parent,
+                grid=region.grid,
+                goal=region.goal,
+                q=q[:, r, :size],
+                visits=visits[:, r, :size],
+                episodes=episodes[:, r].copy(),
+                success=last_success[:, r].copy(),
+                policy_change=last_change[:, r].copy(),
+                stopped_by=[str(s) for s in stopped_by[:, r]],
+                history_episodes=hist_episodes[:, :, r],
+                history_success=hist_success[:, :, r],
+                history_policy_change=hist_change[:, :, r],
+                max_steps=_max_steps(config, region.grid),
+            )
+        )
+    return records
+
+
+def _make_region(problem: GridProblem, grid: Grid, parent: int | None, goal_range: float,
+                 q0: np.ndarray) -> _Region:
+    features = problem.features(grid.vertices())
+    metric = np.asarray(features["metric"])
+    sink = np.asarray(features.get("sink", np.zeros(grid.size, bool)))
+    goal = problem.goal.satisfied(metric, goal_range)
+    return _Region(grid=grid, parent=parent, goal=goal, metric=metric, sink=sink, q0=q0)
+
+
+def _learnable(region: _Region) -> bool:
+    return bool(region.goal.any() and (~region.goal).any())
+
+
+def run(config: Config, *, problem: GridProblem | None = None,
+        policy_source: PolicySource | None = None,
+        progress: Progress | None = None,
+        on_level: Callable[[LevelRecord], Any] | None = None) -> Result:
+    """Run MGAP as ``config`` says, for ``config.run.seeds`` seeds as one batch.
+
+    Args:
+      config: the run configuration.
+      problem: the problem instance (built from ``config.problem`` when omitted).
+      policy_source: where the pause's policy comes from (the action values when omitted).
+      progress: receives the level starts and the episodes of every block.
+      on_level: called with each finished :class:`LevelRecord`.
+
+    Returns:
+      The :class:`Result`; its ``final_success`` is the multi-resolution controller's success
+      from random non-goal starts in the whole space.
+    """
+    started = time.perf_counter()
+    problem = problem if problem is not None else build_problem(config)
+    _dtype(config)
+    seeds = [config.run.seed + i for i in range(config.run.seeds)]
+    n_runs = len(seeds)
+    n_levels = config.aag.levels if config.aag.enabled else 1
+    gf = config.aag.gf
+    n_actions = 2 * problem.ndim
+
+    grid = Grid.make(problem.lower, problem.upper, problem.spacing)
+    first = _make_region(problem, grid, None, problem.goal_range(1, gf),
+                         np.zeros((n_runs, grid.size, n_actions)))
+    if not first.goal.any():
+        raise ConfigError(
+            "problem.goal: no vertex of the level-1 grid satisfies the goal "
+            f"(goal {problem.goal.value:g} +- {problem.goal.range:g}); widen the goal range "
+            "or refine the spacing"
+        )
+    if first.goal.all():
+        raise ConfigError("problem.goal: every level-1 vertex satisfies the goal; narrow it")
+
+    levels: list[LevelRecord] = []
+    current = [first]
+    for level in range(1, n_levels + 1):
+        records = learn_level(config, problem, level, current, seeds,
+                              policy_source=policy_source, progress=progress)
+        record = LevelRecord(
+            level=level,
+            spacing=current[0].grid.spacing,
+            goal_range=problem.goal_range(level, gf),
+            regions=records,
+        )
+        levels.append(record)
+        if on_level is not None:
+            on_level(record)
+        if level == n_levels:
+            break
+        children = []
+        next_range = problem.goal_range(level + 1, gf)
+        for parent_index, parent in enumerate(records):
+            found = roi.refine(
+                parent.grid, parent.goal, gf, method=config.aag.cluster_method,
+                cutoff=config.aag.cluster_cutoff, depth=config.aag.cluster_depth,
+            )
+            for child in found:
+                q0 = roi.carry_over(parent.grid, parent.q, child.grid)
+                candidate = _make_region(problem, child.grid, parent_index, next_range, q0)
+                if _learnable(candidate):
+                    children.append(candidate)
+        if not children:
+            break
+        current = children
+
+    finest = tuple(h * gf ** (n_levels - 1) for h in problem.spacing)
+    result = Result(
+        config=config,
+        problem=problem.describe(),
+        seeds=seeds,
+        levels=levels,
+        final_success=np.zeros(n_runs),
+        wall_seconds=0.0,
+        components=config.components,
+        extra={"finest_spacing": finest, "summary": {"finest_spacing": list(finest)}},
+    )
+    control = controller_module.Controller.from_result(result)
+    result.final_success = control.success(
+        _keys(seeds, 0, 0, 0, 2), n_starts=config.run.final_rollouts
+    )
+    result.wall_seconds = time.perf_counter() - started
+    return result

@@ -1,0 +1,386 @@
+"""The compiled Q-learning block: episodes on one region's grid, batched over runs x regions.
+
+One environment step is the one-step Q-learning update of Lampton (2009), Eq. 2.16,
+
+    Q(s, a) += alpha * (r + gamma * max_a' Q(s', a') - Q(s, a)),
+
+with no bootstrap from a goal vertex (the episode ends there). An action moves to an adjacent
+vertex (``2N`` actions, see :mod:`mgap_jax.grids`); a move past the region's edge is refused: the
+agent stays, receives the boundary reward and the episode goes on (SPEC 1). Exploration is
+epsilon-greedy with ``epsilon`` the probability of a *random* action (the dissertation's epsilon,
+Eq. 2.17, is the probability of acting greedily: ``epsilon_here = 1 - epsilon_dissertation``).
+
+Semantics are exactly sequential: one episode at a time per run, one step at a time, as the
+dissertation's algorithm. Random numbers are drawn in whole blocks, never per step: one uniform a
+step, drawn per chunk of ``chunk`` steps (``u < epsilon`` explores, and then ``u / epsilon`` is
+uniform on [0, 1) and picks the random action), and one uniform an episode for its start vertex,
+drawn once per block of episodes. Runs and regions are independent items of one compiled call;
+the items run through ``jax.lax.map`` so that each keeps XLA's fast scalar path (vmapping the
+per-step gathers over items is several times slower on CPU); ``items_in_parallel`` vmaps groups
+of items instead, which pays on accelerators.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+REWARDS = ("sparse", "gradient", "thermal")
+
+
+class RegionTables(NamedTuple):
+    """What the learner reads about the vertices of one region (constant during a level).
+
+    Arrays have a leading axis of regions when stacked; ``V`` is the padded vertex count.
+
+    Attributes:
+      metric: ``(V,)`` the problem's metric at each vertex (for gradient rewards).
+      goal: ``(V,)`` bool, the vertex satisfies the level's goal (a pseudo-goal).
+      sink: ``(V,)`` bool, the vertex lies in a region without a metric gradient (the uniform
+        sink of a thermal field, where Eq. 10.2 replaces Eq. 10.3).
+      coords: ``(V, N)`` physical coordinates of the vertices.
+      starts: ``(V,)`` int32, the non-goal vertices first, then padding.
+      n_starts: ``()`` int32, how many entries of ``starts`` are real.
+      shape: ``(N,)`` int32, vertices per axis of the region's grid.
+      strides: ``(N,)`` int32, flat-index step along each axis.
+    """
+
+    metric: jax.Array
+    goal: jax.Array
+    sink: jax.Array
+    coords: jax.Array
+    starts: jax.Array
+    n_starts: jax.Array
+    shape: jax.Array
+    strides: jax.Array
+
+
+class LearnParams(NamedTuple):
+    """Per-item learning parameters (scalars; batched, so sweeps need no recompilation)."""
+
+    alpha: jax.Array
+    goal_value: jax.Array
+    boundary_reward: jax.Array
+    goal_reward: jax.Array
+    sink_scale: jax.Array
+    epsilon_start: jax.Array
+    epsilon_end: jax.Array
+    gamma_start: jax.Array
+    gamma_end: jax.Array
+    max_steps: jax.Array
+
+
+class LearnState(NamedTuple):
+    """Per-item learner state.
+
+    Attributes:
+      q: ``(V, 2N)`` action values.
+      visits: ``(V,)`` int32, how often each vertex was the current state of an update.
+      goal_distance: ``(V,)`` distance from each vertex to the nearest goal vertex reached so far
+        (``inf`` before the first; used by the thermal reward, Eq. 10.2).
+      position: ``()`` int32, the current vertex, ``-1`` between episodes.
+      step: ``()`` int32, steps taken in the current episode.
+      episodes: ``()`` int32, episodes finished on this level.
+      steps: ``()`` int32, environment steps taken on this level.
+    """
+
+    q: jax.Array
+    visits: jax.Array
+    goal_distance: jax.Array
+    position: jax.Array
+    step: jax.Array
+    episodes: jax.Array
+    steps: jax.Array
+
+
+@dataclass(frozen=True)
+class LearnSpec:
+    """Static choices of the compiled block (part of the compilation key).
+
+    Attributes:
+      reward: ``"sparse"`` (Table XIV), ``"gradient"`` (Eq. 8.11) or ``"thermal"`` (Eq. 10.2/10.3).
+      epsilon_episodes: episodes over which epsilon goes linearly from start to end.
+      gamma_episodes: episodes over which gamma goes linearly from start to end.
+      block_episodes: most episodes one block (between two pauses) may run.
+      chunk: steps whose random numbers are drawn in one call.
+      items_in_parallel: ``None`` runs the items one after another inside the compiled call;
+        an integer vmaps groups of that many items.
+    """
+
+    reward: str = "gradient"
+    epsilon_episodes: int = 0
+    gamma_episodes: int = 0
+    block_episodes: int = 200
+    chunk: int = 16384
+    items_in_parallel: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward: expected one of {REWARDS}, got {self.reward!r}")
+
+
+def init_state(n_vertices: int, n_actions: int, dtype=jnp.float32) -> LearnState:
+    """A fresh learner state: zero action values, no visits, between episodes."""
+    return LearnState(
+        q=jnp.zeros((n_vertices, n_actions), dtype),
+        visits=jnp.zeros((n_vertices,), jnp.int32),
+        goal_distance=jnp.full((n_vertices,), jnp.inf, dtype),
+        position=jnp.int32(-1),
+        step=jnp.int32(0),
+        episodes=jnp.int32(0),
+        steps=jnp.int32(0),
+    )
+
+
+def _linear(start, end, episodes: int, count):
+    if episodes <= 0:
+        return end
+    return optax.linear_schedule(start, end, episodes)(count)
+
+
+def exploration(spec: LearnSpec, params: LearnParams, episodes):
+    """Epsilon (probability of a random action) and gamma after ``episodes`` episodes."""
+    epsilon = _linear(params.epsilon_start, params.epsilon_end, spec.epsilon_episodes, episodes)
+    gamma = _linear(params.gamma_start, params.gamma_end, spec.gamma_episodes, episodes)
+    return epsilon, gamma
+
+
+def uniform_index(u, n):
+    """``floor(u * n)`` for ``u`` in [0, 1), kept below ``n`` against round-off."""
+    return jnp.minimum((u * n).astype(jnp.int32), n - 1)
+
+
+# Packed per-vertex tables used inside a block, so that a step costs a few row reads and one row
+# write: on CPU the cost of a scalar loop is its count of separate memory operations, not its
+# arithmetic. The learned row holds the 2N action values, then the visit count and the goal
+# distance; the fixed row holds what the problem says about the vertex. The two are kept apart
+# because XLA may duplicate a read of the learned table into several consumers and then copy
+# the whole table every step to keep that read valid after the write.
+_VISITS, _DISTANCE = 0, 1
+_LEARNED_EXTRA = 2
+_METRIC, _GOAL, _SINK = 0, 1, 2
+
+
+def _learned_rows(state: LearnState):
+    dtype = state.q.dtype
+    extra = jnp.stack([state.visits.astype(dtype), state.goal_distance.astype(dtype)], axis=1)
+    return jnp.concatenate([state.q, extra], axis=1)
+
+
+def _fixed_rows(tables: RegionTables, dtype):
+    return jnp.stack(
+        [tables.metric.astype(dtype), tables.goal.astype(dtype), tables.sink.astype(dtype)],
+        axis=1,
+    )
+
+
+class _Carry(NamedTuple):
+    rows: jax.Array  # learned rows
+    position: jax.Array
+    step: jax.Array
+    episodes: jax.Array
+    steps: jax.Array
+
+
+def _to_carry(state: LearnState) -> _Carry:
+    return _Carry(_learned_rows(state), state.position, state.step, state.episodes, state.steps)
+
+
+def _from_carry(carry: _Carry, state: LearnState) -> LearnState:
+    n_actions = state.q.shape[1]
+    return LearnState(
+        q=carry.rows[:, :n_actions],
+        visits=carry.rows[:, n_actions + _VISITS].astype(jnp.int32),
+        goal_distance=carry.rows[:, n_actions + _DISTANCE],
+        position=carry.position,
+        step=carry.step,
+        episodes=carry.episodes,
+        steps=carry.steps,
+    )
+
+
+def reward(spec: LearnSpec, params: LearnParams, here, there, hit, done):
+    """The reward of the move between vertices ``here`` and ``there``.
+
+    ``here`` and ``there`` are ``(learned row, fixed row)`` pairs; ``hit``: the move was refused at
+    the region's edge; ``done``: ``there`` is a goal vertex.
+    """
+    if spec.reward == "sparse":  # Table XIV
+        moved = jnp.where(done, params.goal_reward, 0.0)
+    else:
+        goal = params.goal_value
+        gradient = jnp.abs(goal - here[1][_METRIC]) - jnp.abs(goal - there[1][_METRIC])
+        if spec.reward == "gradient":  # Eq. 8.11
+            moved = gradient
+        else:  # Eq. 10.3 inside updrafts, Eq. 10.2 where both ends lie in the uniform sink
+            distance = here[0].shape[0] - _LEARNED_EXTRA + _DISTANCE
+            both_in_sink = (here[1][_SINK] > 0) & (there[1][_SINK] > 0)
+            proximity = jnp.where(
+                jnp.isfinite(here[0][distance]),
+                params.sink_scale * (here[0][distance] - there[0][distance]),
+                0.0,
+            )
+            moved = jnp.where(both_in_sink, proximity, gradient)
+    return jnp.where(hit, params.boundary_reward, moved)
+
+
+def _pick(values, index):
+    """``values[index]`` for a short vector, as arithmetic (it fuses; a gather would not)."""
+    return jnp.sum(jnp.where(jnp.arange(values.shape[0]) == index, values, 0))
+
+
+def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, carry: _Carry, u,
+          start, target_episodes) -> _Carry:
+    """One step of one item: ``u`` the step's uniform, ``start`` the vertex where the episode
+    starts if this step begins one; ``fixed`` the fixed rows."""
+    n_actions = carry.rows.shape[1] - _LEARNED_EXTRA
+    active = carry.episodes < target_episodes
+    position = jnp.where(carry.position < 0, start, carry.position)
+    epsilon, gamma = exploration(spec, params, carry.episodes)
+
+    here = (carry.rows[position], fixed[position])
+    values = here[0][:n_actions]
+    explore = u < epsilon
+    random_action = uniform_index(u / jnp.where(explore, epsilon, 1.0), n_actions)
+    action = jnp.where(explore, random_action, jnp.argmax(values))
+    axis = action // 2
+    direction = 2 * (action % 2) - 1
+    stride = _pick(tables.strides, axis)
+    size = _pick(tables.shape, axis)
+    moved_coord = (position // stride) % size + direction
+    hit = (moved_coord < 0) | (moved_coord >= size)
+    following = jnp.where(hit, position, position + direction * stride)
+    there = (carry.rows[following], fixed[following])
+    done = (there[1][_GOAL] > 0) & ~hit
+
+    r = reward(spec, params, here, there, hit, done)
+    bootstrap = jnp.where(done, 0.0, gamma * jnp.max(there[0][:n_actions]))
+    delta = params.alpha * (r + bootstrap - _pick(values, action))
+    column = jnp.arange(carry.rows.shape[1])
+    increment = jnp.where(column == action, delta, 0.0) + jnp.where(column == n_actions, 1.0, 0.0)
+    new_here = here[0] + jnp.where(active, increment, 0.0).astype(carry.rows.dtype)
+    rows = jax.lax.dynamic_update_slice(carry.rows, new_here[None], (position, 0))
+
+    if spec.reward == "thermal":
+        distance = n_actions + _DISTANCE
+        newly_found = active & done & (there[0][distance] > 0)
+
+        def record(table):
+            offset = tables.coords - tables.coords[following]
+            found = jnp.sqrt(jnp.sum(offset * offset, axis=-1)).astype(table.dtype)
+            return table.at[:, distance].min(found)
+
+        rows = jax.lax.cond(newly_found, record, lambda table: table, rows)
+
+    step = carry.step + 1
+    ended = done | (step >= params.max_steps)
+    return _Carry(
+        rows=rows,
+        position=jnp.where(active, jnp.where(ended, -1, following), carry.position),
+        step=jnp.where(active, jnp.where(ended, 0, step), carry.step),
+        episodes=carry.episodes + (active & ended).astype(jnp.int32),
+        steps=carry.steps + active.astype(jnp.int32),
+    )
+
+
+def _scan_steps(spec, tables, params, carry: _Carry, uniforms, starts, first_episode,
+                target_episodes) -> _Carry:
+    last = starts.shape[0] - 1
+    fixed = _fixed_rows(tables, carry.rows.dtype)
+
+    def body(inner, u):
+        start = starts[jnp.clip(inner.episodes - first_episode, 0, last)]
+        return _step(spec, tables, fixed, params, inner, u, start, target_episodes), None
+
+    return jax.lax.scan(body, carry, uniforms)[0]
+
+
+def run_steps(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
+              uniforms, start_uniforms, target_episodes) -> LearnState:
+    """Consume ``uniforms`` ``(T,)``, one a step, until ``target_episodes`` episodes are done.
+
+    The ``k``-th episode begun here starts from the non-goal vertex ``starts[floor(u * n)]``
+    with ``u = start_uniforms[k]``; steps after the target is reached change nothing.
+    """
+    starts = tables.starts[uniform_index(start_uniforms, tables.n_starts)]
+    carry = _scan_steps(spec, tables, params, _to_carry(state), uniforms, starts,
+                        state.episodes, target_episodes)
+    return _from_carry(carry, state)
+
+
+def block_uniforms(key, block_episodes: int, dtype=jnp.float32):
+    """The start uniforms of a block's episodes, ``(block_episodes,)``."""
+    return jax.random.uniform(jax.random.fold_in(key, 0), (block_episodes,), dtype)
+
+
+def chunk_uniforms(key, chunk_index, chunk: int, dtype=jnp.float32):
+    """The step uniforms of chunk ``chunk_index`` of a block, ``(chunk,)`` in [0, 1)."""
+    bits = jax.random.bits(jax.random.fold_in(key, chunk_index + 1), (chunk,), jnp.uint32)
+    # 24 random bits scaled to [0, 1): exact in float32.
+    return (bits >> 8).astype(dtype) * jnp.asarray(2.0**-24, dtype)
+
+
+def learn_item(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
+               key, target_episodes) -> LearnState:
+    """Learn until ``target_episodes`` episodes are finished on this level (one item).
+
+    The block's numbers are :func:`block_uniforms` for the starts and :func:`chunk_uniforms`
+    for the steps, so the result equals :func:`run_steps` on those numbers laid end to end.
+    ``target_episodes`` may exceed the episodes already finished by at most
+    ``spec.block_episodes``.
+    """
+    dtype = state.q.dtype
+    start_uniforms = block_uniforms(key, spec.block_episodes, dtype)
+    starts = tables.starts[uniform_index(start_uniforms, tables.n_starts)]
+
+    def unfinished(carry):
+        return carry[0].episodes < target_episodes
+
+    def chunk_of_steps(carry):
+        # The next chunk's numbers do not depend on this chunk's steps, so XLA may draw them on
+        # another core while the steps run.
+        inner, uniforms, index = carry
+        following = chunk_uniforms(key, index + 1, spec.chunk, dtype)
+        inner = _scan_steps(spec, tables, params, inner, uniforms, starts, state.episodes,
+                            target_episodes)
+        return inner, following, index + 1
+
+    carry = (_to_carry(state), chunk_uniforms(key, 0, spec.chunk, dtype), jnp.int32(0))
+    return _from_carry(jax.lax.while_loop(unfinished, chunk_of_steps, carry)[0], state)
+
+
+def _learn_batch(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
+                 keys, target_episodes) -> LearnState:
+    batch, regions = keys.shape[:2]
+    flat = jax.tree_util.tree_map(lambda a: a.reshape((batch * regions,) + a.shape[2:]),
+                                  (params, state, keys, target_episodes))
+    region_of_item = jnp.tile(jnp.arange(regions, dtype=jnp.int32), batch)
+
+    def one(item):
+        item_params, item_state, item_key, item_target, region = item
+        item_tables = jax.tree_util.tree_map(lambda a: a[region], tables)
+        return learn_item(spec, item_tables, item_params, item_state, item_key, item_target)
+
+    out = jax.lax.map(one, (*flat, region_of_item), batch_size=spec.items_in_parallel)
+    return jax.tree_util.tree_map(lambda a: a.reshape((batch, regions) + a.shape[1:]), out)
+
+
+learn_batch = jax.jit(_learn_batch, static_argnums=0, donate_argnums=3)
+learn_batch.__doc__ = """Learn a batch of runs x regions until each reaches its episode target.
+
+Args:
+  spec: static choices (:class:`LearnSpec`).
+  tables: :class:`RegionTables` stacked over regions, leading axis ``R``.
+  params: :class:`LearnParams` with leading axes ``(B, R)``.
+  state: :class:`LearnState` with leading axes ``(B, R)`` (donated).
+  keys: ``(B, R)`` PRNG keys of this block.
+  target_episodes: ``(B, R)`` int32, episodes to have finished on this level when the block
+    returns; an item whose target is already met (a stopped run or region) does nothing.
+
+Returns:
+  The new :class:`LearnState`, leading axes ``(B, R)``.
+"""

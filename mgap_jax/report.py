@@ -1,0 +1,100 @@
+"""The short Markdown report of a run directory, and the summary table printed at the end."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mgap_jax import results as results_module
+
+
+def _box(lower, upper, digits: int = 4) -> str:
+    return " x ".join(f"[{lo:.{digits}g}, {hi:.{digits}g}]" for lo, hi in zip(lower, upper,
+                                                                             strict=True))
+
+
+def _median_range(values: Sequence[float], fmt: str) -> str:
+    values = np.asarray(values, dtype=np.float64)
+    if values.size == 1:
+        return format(values[0], fmt)
+    low, mid, high = (format(v, fmt) for v in (values.min(), np.median(values), values.max()))
+    return f"{mid} ({low}-{high})"
+
+
+def table_rows(result: results_module.Result) -> list[tuple[str, ...]]:
+    """Rows ``(level, roi, box, episodes, success, policy change, stopped by)`` over runs."""
+    rows = []
+    for level in result.levels:
+        for region in level.regions:
+            stops = sorted(set(region.stopped_by))
+            rows.append(
+                (
+                    str(level.level),
+                    str(region.index + 1),
+                    _box(region.grid.lower, region.grid.upper),
+                    _median_range(region.episodes, ".0f"),
+                    _median_range(100 * np.asarray(region.success), ".1f") + " %",
+                    _median_range(100 * np.asarray(region.policy_change), ".1f") + " %",
+                    "/".join(stops),
+                )
+            )
+    return rows
+
+
+_HEADER = ("level", "ROI", "region", "episodes", "success", "policy change", "stopped by")
+
+
+def text_table(result: results_module.Result) -> str:
+    """A plain-text table of the levels and regions, and the totals, for the terminal."""
+    rows = [_HEADER] + table_rows(result)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(_HEADER))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append("")
+    lines.extend(_totals(result))
+    return "\n".join(lines)
+
+
+def _totals(result: results_module.Result) -> list[str]:
+    summary = results_module.summary(result)
+    runs = summary.get("runs", [summary])
+    used = [r["episodes_used"] for r in runs]
+    allowed = [r["episodes_allowed"] for r in runs]
+    final = [100 * r["final_success"] for r in runs]
+    reduction = [100 * r["episode_reduction"] for r in runs]
+    seeds = f" (median and range over {len(runs)} seeds)" if len(runs) > 1 else ""
+    return [
+        f"problem {summary['problem']}, components Q + {' + '.join(summary['components']) or '-'}"
+        f"{seeds}",
+        f"episodes used {_median_range(used, '.0f')} of {_median_range(allowed, '.0f')} allowed "
+        f"({_median_range(reduction, '.1f')} % fewer)",
+        f"states multi-resolution {summary['states_multi']:,} vs single "
+        f"{summary['states_single']:,}; pairs {summary['pairs_multi']:,} vs "
+        f"{summary['pairs_single']:,}",
+        f"final success of the multi-resolution controller {_median_range(final, '.1f')} %",
+        f"wall time {summary['wall_seconds']:.1f} s",
+    ]
+
+
+def markdown(result: results_module.Result, figures: Sequence[str] = ()) -> str:
+    """``report.md``: what ran, the level/region table, the totals and the figures."""
+    summary = results_module.summary(result)
+    lines = [
+        f"# {result.config.name or summary['problem']}: Q + {' + '.join(summary['components'])}",
+        "",
+        f"Problem `{summary['problem']}`; seeds {', '.join(map(str, result.seeds))}.",
+        "",
+        "| " + " | ".join(_HEADER) + " |",
+        "|" + "---|" * len(_HEADER),
+    ]
+    lines.extend("| " + " | ".join(row) + " |" for row in table_rows(result))
+    lines.append("")
+    lines.extend(f"- {line}" for line in _totals(result))
+    lines.append("")
+    if figures:
+        lines.append("## Figures")
+        lines.append("")
+        lines.extend(f"![{name}]({name})" for name in figures)
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,341 @@
+"""What a run produces, and its run directory.
+
+A :class:`Result` holds, for every level and region, the grid, the goal, and per run of the batch
+the action values, the visits, the Monte-Carlo history and how learning stopped. Regions are the
+same for every run of a batch: pseudo-goals are the vertices whose metric satisfies the level's
+goal (SPEC 3), which the problem, not the learning, decides.
+
+A run directory holds ``config.toml`` (the resolved configuration), ``summary.json`` (the
+machine-readable summary, see :func:`summary`), ``arrays.npz`` (tables and histories),
+``report.md`` and the figures. It is written into a temporary directory beside the target and
+renamed into place at the end, so an interrupted run leaves no half-written directory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mgap_jax import config as config_module
+from mgap_jax.grids import Grid, single_resolution_vertex_count, vertex_count
+
+
+@dataclass
+class RegionRecord:
+    """One region of one level, with per-run arrays (leading axis: runs).
+
+    Attributes:
+      level: the level, from 1 (coarsest).
+      index: the region's number within its level.
+      parent: the index of the parent region in the previous level (``None`` on level 1).
+      grid: the region's grid.
+      goal: ``(V,)`` bool, the level's pseudo-goals in this region.
+      q: ``(B, V, 2N)`` action values at the end of the level.
+      visits: ``(B, V)`` visits per vertex.
+      episodes: ``(B,)`` episodes learned.
+      success: ``(B,)`` last Monte-Carlo success.
+      policy_change: ``(B,)`` last policy change.
+      stopped_by: one ``"criteria"`` or ``"budget"`` per run.
+      history_episodes: ``(P, B)`` episodes at each pause (``-1`` after the run stopped).
+      history_success, history_policy_change: ``(P, B)`` at each pause (NaN after stopping).
+      max_steps: the step limit of an episode and a rollout here.
+    """
+
+    level: int
+    index: int
+    parent: int | None
+    grid: Grid
+    goal: np.ndarray
+    q: np.ndarray
+    visits: np.ndarray
+    episodes: np.ndarray
+    success: np.ndarray
+    policy_change: np.ndarray
+    stopped_by: list[str]
+    history_episodes: np.ndarray
+    history_success: np.ndarray
+    history_policy_change: np.ndarray
+    max_steps: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class LevelRecord:
+    level: int
+    spacing: tuple[float, ...]
+    goal_range: float
+    regions: list[RegionRecord]
+
+
+@dataclass
+class Result:
+    """A finished run (a batch of seeds)."""
+
+    config: config_module.Config
+    problem: dict[str, Any]
+    seeds: list[int]
+    levels: list[LevelRecord]
+    final_success: np.ndarray
+    wall_seconds: float
+    components: list[str]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def regions(self) -> list[RegionRecord]:
+        return [region for level in self.levels for region in level.regions]
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.seeds)
+
+
+def counts(result: Result) -> dict[str, int]:
+    """States and pairs: multi-resolution (Eq. 3.9-3.10 over the region tree), single (3.11-3.12).
+
+    The multi-resolution count adds the vertices of every region and subtracts, for every region
+    below level 1, the vertices it shares with its parent (``prod(L^{j+1} / h^j + 1)``).
+    """
+    ndim = len(result.problem["lower"])
+    multi = 0
+    for level in result.levels:
+        for region in level.regions:
+            multi += region.grid.size
+            if region.parent is not None:
+                parent = result.levels[level.level - 2].regions[region.parent]
+                lengths = np.subtract(region.grid.upper, region.grid.lower)
+                multi -= vertex_count(lengths, parent.grid.spacing)
+    lengths = np.subtract(result.problem["upper"], result.problem["lower"])
+    finest = result.extra.get("finest_spacing", result.problem["spacing"])
+    single = single_resolution_vertex_count(lengths, finest)
+    return {
+        "states_multi": int(multi),
+        "states_single": int(single),
+        "pairs_multi": int(2 * ndim * multi),
+        "pairs_single": int(2 * ndim * single),
+    }
+
+
+def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, Any]:
+    levels = []
+    used = 0
+    allowed = 0
+    budget = result.config.budget.episodes
+    for level in result.levels:
+        rois = []
+        for region in level.regions:
+            used += int(region.episodes[b])
+            allowed += budget
+            rois.append(
+                {
+                    "lower": list(region.grid.lower),
+                    "upper": list(region.grid.upper),
+                    "vertices": region.grid.size,
+                    "pseudo_goals": int(region.goal.sum()),
+                    "parent": region.parent,
+                    "episodes": int(region.episodes[b]),
+                    "success": float(region.success[b]),
+                    "policy_change": float(region.policy_change[b]),
+                    "stopped_by": region.stopped_by[b],
+                    "max_steps": region.max_steps,
+                    **{k: v[b] if isinstance(v, list) else v for k, v in region.extra.items()},
+                }
+            )
+        levels.append(
+            {
+                "level": level.level,
+                "spacing": list(level.spacing),
+                "goal_range": level.goal_range,
+                "episodes": sum(r["episodes"] for r in rois),
+                "rois": rois,
+            }
+        )
+    return {
+        "problem": result.problem["name"],
+        "components": list(result.components),
+        "seed": result.seeds[b],
+        "episodes_used": used,
+        "episodes_allowed": allowed,
+        "episode_reduction": 1.0 - used / allowed if allowed else 0.0,
+        "final_success": float(result.final_success[b]),
+        **shared,
+        "wall_seconds": result.wall_seconds,
+        "levels": levels,
+    }
+
+
+def summary(result: Result) -> dict[str, Any]:
+    """The machine-readable summary (the ``summary.json`` contract).
+
+    One run: ``problem``, ``components``, ``seed``, ``episodes_used``, ``episodes_allowed``,
+    ``final_success``, ``states_multi``, ``states_single``, ``pairs_multi``, ``pairs_single``,
+    ``wall_seconds`` and ``levels`` (``spacing``, ``goal_range``, ``rois`` with ``lower``,
+    ``upper``, ``episodes``, ``success``, ``policy_change``, ``stopped_by``). A batch of seeds adds
+    ``runs`` (one such object per seed) and ``median`` of the numeric figures; its top level
+    repeats the first run's fields so that a reader of single runs reads batches too.
+    """
+    shared = counts(result)
+    runs = [_run_summary(result, b, shared) for b in range(result.n_runs)]
+    out = dict(runs[0])
+    out["problem_details"] = result.problem
+    out["name"] = result.config.name
+    out["n_levels_configured"] = result.config.aag.levels if result.config.aag.enabled else 1
+    out.update(result.extra.get("summary", {}))
+    if result.n_runs > 1:
+        out["seeds"] = list(result.seeds)
+        out["runs"] = runs
+        keys = ("episodes_used", "episodes_allowed", "episode_reduction", "final_success")
+        out["median"] = {k: float(np.median([r[k] for r in runs])) for k in keys}
+        out["range"] = {k: [float(min(r[k] for r in runs)), float(max(r[k] for r in runs))]
+                        for k in keys}
+    return out
+
+
+def _arrays(result: Result) -> dict[str, np.ndarray]:
+    out = {"final_success": result.final_success, "seeds": np.asarray(result.seeds)}
+    for region in result.regions:
+        tag = f"level{region.level}_roi{region.index}"
+        out[f"{tag}_q"] = region.q
+        out[f"{tag}_visits"] = region.visits
+        out[f"{tag}_goal"] = region.goal
+        out[f"{tag}_episodes"] = region.episodes
+        out[f"{tag}_success"] = region.success
+        out[f"{tag}_policy_change"] = region.policy_change
+        out[f"{tag}_history_episodes"] = region.history_episodes
+        out[f"{tag}_history_success"] = region.history_success
+        out[f"{tag}_history_policy_change"] = region.history_policy_change
+    return out
+
+
+def _json_default(value):
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def dumps_json(data: Any) -> str:
+    return json.dumps(data, indent=2, default=_json_default, allow_nan=True) + "\n"
+
+
+def check_target(directory: Path, force: bool) -> None:
+    """Refuse an output directory that exists and is not empty, unless ``force``."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise FileExistsError(f"--out: {directory} exists and is not a directory")
+    if directory.is_dir() and any(directory.iterdir()) and not force:
+        raise FileExistsError(
+            f"--out: {directory} exists and is not empty (use --force to replace it)"
+        )
+
+
+def write_atomically(directory: Path, fill, force: bool = False) -> Path:
+    """Create ``directory`` by ``fill(temporary_directory)``, then rename it into place.
+
+    Nothing appears at ``directory`` unless ``fill`` returns; an existing directory is replaced
+    only with ``force`` and only after the new one is complete.
+    """
+    directory = Path(directory).resolve()
+    check_target(directory, force)
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
+    try:
+        fill(staging)
+        if directory.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{directory.name}.old.", dir=directory.parent))
+            os.replace(directory, old / "previous")
+            os.replace(staging, directory)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(staging, directory)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return directory
+
+
+def save(result: Result, directory: str | Path, *, force: bool = False, figures: bool = True,
+         quiet: bool = True) -> Path:
+    """Write a run directory for ``result`` atomically; returns its path."""
+
+    def fill(staging: Path) -> None:
+        (staging / "config.toml").write_text(config_module.dumps(result.config))
+        (staging / "summary.json").write_text(dumps_json(summary(result)))
+        np.savez_compressed(staging / "arrays.npz", **_arrays(result))
+        names = []
+        if figures:
+            from mgap_jax import plots
+
+            names = plots.draw_all(result, staging)
+        from mgap_jax import report
+
+        (staging / "report.md").write_text(report.markdown(result, names))
+
+    return write_atomically(Path(directory), fill, force=force)
+
+
+def load(directory: str | Path) -> Result:
+    """Read a run directory back into a :class:`Result` (for plotting without rerunning)."""
+    directory = Path(directory)
+    if not (directory / "summary.json").is_file():
+        raise FileNotFoundError(f"run directory: {directory} has no summary.json")
+    cfg = config_module.load(directory / "config.toml")
+    data = json.loads((directory / "summary.json").read_text())
+    arrays = np.load(directory / "arrays.npz")
+    runs = data.get("runs", [data])
+    levels = []
+    for level_data in data["levels"]:
+        regions = []
+        for index, roi in enumerate(level_data["rois"]):
+            tag = f"level{level_data['level']}_roi{index}"
+            grid = Grid.make(roi["lower"], roi["upper"], level_data["spacing"])
+            regions.append(
+                RegionRecord(
+                    level=level_data["level"],
+                    index=index,
+                    parent=roi.get("parent"),
+                    grid=grid,
+                    goal=arrays[f"{tag}_goal"],
+                    q=arrays[f"{tag}_q"],
+                    visits=arrays[f"{tag}_visits"],
+                    episodes=arrays[f"{tag}_episodes"],
+                    success=arrays[f"{tag}_success"],
+                    policy_change=arrays[f"{tag}_policy_change"],
+                    stopped_by=[
+                        r["levels"][level_data["level"] - 1]["rois"][index]["stopped_by"]
+                        for r in runs
+                    ],
+                    history_episodes=arrays[f"{tag}_history_episodes"],
+                    history_success=arrays[f"{tag}_history_success"],
+                    history_policy_change=arrays[f"{tag}_history_policy_change"],
+                    max_steps=int(roi.get("max_steps", 0)),
+                )
+            )
+        levels.append(
+            LevelRecord(
+                level=level_data["level"],
+                spacing=tuple(level_data["spacing"]),
+                goal_range=level_data["goal_range"],
+                regions=regions,
+            )
+        )
+    problem = data["problem_details"]
+    return Result(
+        config=cfg,
+        problem=problem,
+        seeds=[int(s) for s in arrays["seeds"]],
+        levels=levels,
+        final_success=arrays["final_success"],
+        wall_seconds=float(data["wall_seconds"]),
+        components=list(data["components"]),
+        extra={"finest_spacing": data.get("finest_spacing", problem["spacing"])},
+    )

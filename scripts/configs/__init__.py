@@ -1,0 +1,1 @@
+"""Preset configurations (TOML) for every dissertation case."""
