@@ -118,6 +118,12 @@ def _region_tables(regions: Sequence[_Region], n_vertices: int, dtype) -> ql.Reg
     )
 
 
+def _bucket(n: int) -> int:
+    """Pad a vertex count to the next power of two (at least 64), so that levels and problems of
+    similar size share one compiled program."""
+    return max(64, 1 << (int(n) - 1).bit_length())
+
+
 def _max_steps(config: Config, grid: Grid) -> int:
     return config.learning.max_steps or 4 * sum(grid.shape)
 
@@ -188,7 +194,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     dtype = _dtype(config)
     n_runs, n_regions = len(seeds), len(regions)
     n_actions = 2 * problem.ndim
-    n_vertices = max(r.grid.size for r in regions)
+    n_vertices = _bucket(max(r.grid.size for r in regions))
     tables = _region_tables(regions, n_vertices, dtype)
     spec = _learn_spec(config, problem)
     params = _learn_params(config, problem, level, regions, n_runs, dtype)

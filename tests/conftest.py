@@ -1,0 +1,34 @@
+"""Shared fixtures: small problems built on the public GridProblem interface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mgap_jax.problem import Goal, GridProblem
+
+
+class BowlProblem(GridProblem):
+    """A 2-D test problem: the metric is a paraboloid with its peak at ``centre``."""
+
+    name = "bowl"
+    reward = "gradient"
+
+    def __init__(self, centre=(3.0, 2.0), spacing=(1.0, 1.0), goal_range=1.0):
+        self.state_names = ("a", "b")
+        self.state_units = ("-", "-")
+        self.lower = (0.0, 0.0)
+        self.upper = (8.0, 6.0)
+        self.spacing = tuple(spacing)
+        self.centre = np.asarray(centre)
+        self.goal = Goal(value=0.0, range=goal_range)
+        self.goal_factor = None
+
+    def features(self, points):
+        offset = np.asarray(points) - self.centre
+        return {"metric": -np.sum(offset**2, axis=-1), "sink": np.zeros(len(points), bool)}
+
+
+@pytest.fixture
+def bowl():
+    return BowlProblem()

@@ -1,0 +1,99 @@
+"""The command line: listing, bad input (one line, exit status 2, nothing written), a real run."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mgap_jax import cli
+
+
+def _error(capsys, argv):
+    code = cli.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("mgap: error: "), err
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+def _write(tmp_path, text, name="case.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+BASE = '[problem]\nname = "thermal"\n'
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (BASE + "[learning]\nalpah = 0.1\n", "learning.alpah: unknown key"),
+        (BASE + '[learning]\nalpha = "fast"\n', "learning.alpha: expected a number"),
+        (BASE + "[learning]\nalpha = 2.0\n", "learning.alpha: expected a number in (0, 1]"),
+        (BASE + "spacing = [30.0, 50.0]\n", "problem.spacing[0]: spacing 30 does not divide"),
+        (BASE + "[aag]\ngf = 0.3\n", "aag.gf: expected a factor gf in (0, 1) with 1/gf an integer"),
+        (BASE + "[aag]\nlevels = 0\n", "aag.levels: expected an integer M >= 1"),
+        (BASE + "goal_range = -1.0\n", "problem.goal_range: expected a positive number"),
+        (BASE + "[budget]\nepisodes = 0\n", "budget.episodes: expected a positive budget"),
+        (BASE + "colour = 3\n", "problem.colour: unknown key"),
+        ('[problem]\nname = "kite"\n', "problem.name: unknown problem 'kite'"),
+        ("[problem]\n", "problem.name: missing"),
+        (BASE + "[extra]\na = 1\n", "extra: unknown section"),
+        (BASE + "[run]\nseeds = true\n", "run.seeds: expected an integer"),
+    ],
+)
+def test_bad_config_is_one_line_naming_the_key(tmp_path, capsys, text, expected):
+    out = tmp_path / "out"
+    message = _error(capsys, ["run", _write(tmp_path, text), "--out", str(out), "--quiet"])
+    assert expected in message
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["case.toml"]
+
+
+def test_unknown_preset_and_bad_flags(tmp_path, capsys):
+    assert "unknown preset 'thermal-9d'" in _error(capsys, ["run", "thermal-9d", "--quiet"])
+    message = _error(capsys, ["run", "thermal-2d", "--episodes", "-5", "--quiet",
+                              "--out", str(tmp_path / "x")])
+    assert "budget.episodes" in message
+    assert "run.seeds" in _error(capsys, ["run", "thermal-2d", "--seeds", "0", "--quiet"])
+
+
+def test_a_non_empty_output_directory_is_refused(tmp_path, capsys):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    message = _error(capsys, ["run", "thermal-2d", "--out", str(out), "--quiet"])
+    assert "exists and is not empty" in message and "--force" in message
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+
+def test_list_names_the_presets(capsys):
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("thermal", "thermal-2d", "thermal-2d-multi", "thermal-3d"):
+        assert name in out
+
+
+def test_the_installed_command_runs_and_writes_a_run_directory(tmp_path):
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [sys.executable, "-m", "mgap_jax.cli", "run", "thermal-2d-pc", "--episodes", "200",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "final success" in done.stdout
+    names = {p.name for p in out.iterdir()}
+    assert {"config.toml", "summary.json", "arrays.npz", "report.md", "success.png"} <= names
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["components"] == ["PC"] and summary["episodes_used"] <= 200
+    # Errors from the real command: exit status 2, one line, no traceback.
+    bad = subprocess.run(
+        [sys.executable, "-m", "mgap_jax.cli", "run", "thermal-2d", "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count("\n") == 0 and "Traceback" not in bad.stderr
