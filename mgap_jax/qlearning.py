@@ -228,9 +228,16 @@ def reward(spec: LearnSpec, params: LearnParams, here, there, hit, done):
     return jnp.where(hit, params.boundary_reward, moved)
 
 
-def _pick(values, index):
-    """``values[index]`` for a short vector, as arithmetic (it fuses; a gather would not)."""
-    return jnp.sum(jnp.where(jnp.arange(values.shape[0]) == index, values, 0))
+def _select(values, index):
+    """``values[index]`` for a short vector, as a chain of selects.
+
+    Selects fuse with their neighbours; a gather or a reduction would each be a separate kernel,
+    and in a scalar loop the count of kernels is the cost.
+    """
+    out = values[0]
+    for i in range(1, values.shape[0]):
+        out = jnp.where(index == i, values[i], out)
+    return out
 
 
 def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, carry: _Carry, u,
@@ -249,8 +256,8 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, car
     action = jnp.where(explore, random_action, jnp.argmax(values))
     axis = action // 2
     direction = 2 * (action % 2) - 1
-    stride = _pick(tables.strides, axis)
-    size = _pick(tables.shape, axis)
+    stride = _select(tables.strides, axis)
+    size = _select(tables.shape, axis)
     moved_coord = (position // stride) % size + direction
     hit = (moved_coord < 0) | (moved_coord >= size)
     following = jnp.where(hit, position, position + direction * stride)
@@ -259,7 +266,7 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, car
 
     r = reward(spec, params, here, there, hit, done)
     bootstrap = jnp.where(done, 0.0, gamma * jnp.max(there[0][:n_actions]))
-    delta = params.alpha * (r + bootstrap - _pick(values, action))
+    delta = params.alpha * (r + bootstrap - _select(values, action))
     column = jnp.arange(carry.rows.shape[1])
     increment = jnp.where(column == action, delta, 0.0) + jnp.where(column == n_actions, 1.0, 0.0)
     new_here = here[0] + jnp.where(active, increment, 0.0).astype(carry.rows.dtype)
