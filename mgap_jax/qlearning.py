@@ -156,19 +156,21 @@ def uniform_index(u, n):
 
 # Packed per-vertex tables used inside a block, so that a step costs a few row reads and one row
 # write: on CPU the cost of a scalar loop is its count of separate memory operations, not its
-# arithmetic. The learned row holds the 2N action values, then the visit count and the goal
-# distance; the fixed row holds what the problem says about the vertex. The two are kept apart
-# because XLA may duplicate a read of the learned table into several consumers and then copy
-# the whole table every step to keep that read valid after the write.
-_VISITS, _DISTANCE = 0, 1
-_LEARNED_EXTRA = 2
+# arithmetic. The learned row holds the 2N action values, then the visit count (exact up to 2^24
+# visits of one vertex in float32); the fixed row holds what the problem says about the vertex.
+# The two are kept apart because XLA may duplicate a read of the learned table into several
+# consumers and would then copy the whole table every step to keep that read valid after the
+# write. For the same reason the goal distances of the thermal reward are a separate array that
+# the step loop only reads: the loop stops when an episode reaches a new goal, and the distances
+# are updated between two runs of the loop.
+_VISITS = 0
+_LEARNED_EXTRA = 1
 _METRIC, _GOAL, _SINK = 0, 1, 2
 
 
 def _learned_rows(state: LearnState):
-    dtype = state.q.dtype
-    extra = jnp.stack([state.visits.astype(dtype), state.goal_distance.astype(dtype)], axis=1)
-    return jnp.concatenate([state.q, extra], axis=1)
+    visits = state.visits.astype(state.q.dtype)[:, None]
+    return jnp.concatenate([state.q, visits], axis=1)
 
 
 def _fixed_rows(tables: RegionTables, dtype):
@@ -184,18 +186,20 @@ class _Carry(NamedTuple):
     step: jax.Array
     episodes: jax.Array
     steps: jax.Array
+    found: jax.Array  # a goal vertex reached for the first time by the last step, else -1
 
 
 def _to_carry(state: LearnState) -> _Carry:
-    return _Carry(_learned_rows(state), state.position, state.step, state.episodes, state.steps)
+    return _Carry(_learned_rows(state), state.position, state.step, state.episodes, state.steps,
+                  jnp.int32(-1))
 
 
-def _from_carry(carry: _Carry, state: LearnState) -> LearnState:
+def _from_carry(carry: _Carry, distance, state: LearnState) -> LearnState:
     n_actions = state.q.shape[1]
     return LearnState(
         q=carry.rows[:, :n_actions],
         visits=carry.rows[:, n_actions + _VISITS].astype(jnp.int32),
-        goal_distance=carry.rows[:, n_actions + _DISTANCE],
+        goal_distance=distance,
         position=carry.position,
         step=carry.step,
         episodes=carry.episodes,
@@ -206,23 +210,20 @@ def _from_carry(carry: _Carry, state: LearnState) -> LearnState:
 def reward(spec: LearnSpec, params: LearnParams, here, there, hit, done):
     """The reward of the move between vertices ``here`` and ``there``.
 
-    ``here`` and ``there`` are ``(learned row, fixed row)`` pairs; ``hit``: the move was refused at
-    the region's edge; ``done``: ``there`` is a goal vertex.
+    ``here`` and ``there`` are ``(fixed row, goal distance)`` pairs; ``hit``: the move was refused
+    at the region's edge; ``done``: ``there`` is a goal vertex.
     """
     if spec.reward == "sparse":  # Table XIV
         moved = jnp.where(done, params.goal_reward, 0.0)
     else:
         goal = params.goal_value
-        gradient = jnp.abs(goal - here[1][_METRIC]) - jnp.abs(goal - there[1][_METRIC])
+        gradient = jnp.abs(goal - here[0][_METRIC]) - jnp.abs(goal - there[0][_METRIC])
         if spec.reward == "gradient":  # Eq. 8.11
             moved = gradient
         else:  # Eq. 10.3 inside updrafts, Eq. 10.2 where both ends lie in the uniform sink
-            distance = here[0].shape[0] - _LEARNED_EXTRA + _DISTANCE
-            both_in_sink = (here[1][_SINK] > 0) & (there[1][_SINK] > 0)
+            both_in_sink = (here[0][_SINK] > 0) & (there[0][_SINK] > 0)
             proximity = jnp.where(
-                jnp.isfinite(here[0][distance]),
-                params.sink_scale * (here[0][distance] - there[0][distance]),
-                0.0,
+                jnp.isfinite(here[1]), params.sink_scale * (here[1] - there[1]), 0.0
             )
             moved = jnp.where(both_in_sink, proximity, gradient)
     return jnp.where(hit, params.boundary_reward, moved)
@@ -240,17 +241,17 @@ def _select(values, index):
     return out
 
 
-def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, carry: _Carry, u,
-          start, target_episodes) -> _Carry:
+def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnParams,
+          carry: _Carry, u, start, target_episodes) -> _Carry:
     """One step of one item: ``u`` the step's uniform, ``start`` the vertex where the episode
-    starts if this step begins one; ``fixed`` the fixed rows."""
+    starts if this step begins one; ``fixed`` the fixed rows, ``distance`` the goal distances."""
     n_actions = carry.rows.shape[1] - _LEARNED_EXTRA
     active = carry.episodes < target_episodes
     position = jnp.where(carry.position < 0, start, carry.position)
     epsilon, gamma = exploration(spec, params, carry.episodes)
 
-    here = (carry.rows[position], fixed[position])
-    values = here[0][:n_actions]
+    learned_here = carry.rows[position]
+    values = learned_here[:n_actions]
     explore = u < epsilon
     random_action = uniform_index(u / jnp.where(explore, epsilon, 1.0), n_actions)
     action = jnp.where(explore, random_action, jnp.argmax(values))
@@ -261,27 +262,23 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, car
     moved_coord = (position // stride) % size + direction
     hit = (moved_coord < 0) | (moved_coord >= size)
     following = jnp.where(hit, position, position + direction * stride)
-    there = (carry.rows[following], fixed[following])
-    done = (there[1][_GOAL] > 0) & ~hit
+    learned_there = carry.rows[following]
+    here, there = (fixed[position], None), (fixed[following], None)
+    if spec.reward == "thermal":
+        here, there = (here[0], distance[position]), (there[0], distance[following])
+    done = (there[0][_GOAL] > 0) & ~hit
 
     r = reward(spec, params, here, there, hit, done)
-    bootstrap = jnp.where(done, 0.0, gamma * jnp.max(there[0][:n_actions]))
+    bootstrap = jnp.where(done, 0.0, gamma * jnp.max(learned_there[:n_actions]))
     delta = params.alpha * (r + bootstrap - _select(values, action))
     column = jnp.arange(carry.rows.shape[1])
     increment = jnp.where(column == action, delta, 0.0) + jnp.where(column == n_actions, 1.0, 0.0)
-    new_here = here[0] + jnp.where(active, increment, 0.0).astype(carry.rows.dtype)
+    new_here = learned_here + jnp.where(active, increment, 0.0).astype(carry.rows.dtype)
     rows = jax.lax.dynamic_update_slice(carry.rows, new_here[None], (position, 0))
 
+    found = jnp.int32(-1)
     if spec.reward == "thermal":
-        distance = n_actions + _DISTANCE
-        newly_found = active & done & (there[0][distance] > 0)
-
-        def record(table):
-            offset = tables.coords - tables.coords[following]
-            found = jnp.sqrt(jnp.sum(offset * offset, axis=-1)).astype(table.dtype)
-            return table.at[:, distance].min(found)
-
-        rows = jax.lax.cond(newly_found, record, lambda table: table, rows)
+        found = jnp.where(active & done & (there[1] > 0), following, -1)
 
     step = carry.step + 1
     ended = done | (step >= params.max_steps)
@@ -291,32 +288,73 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, params: LearnParams, car
         step=jnp.where(active, jnp.where(ended, 0, step), carry.step),
         episodes=carry.episodes + (active & ended).astype(jnp.int32),
         steps=carry.steps + active.astype(jnp.int32),
+        found=found,
     )
 
 
-def _scan_steps(spec, tables, params, carry: _Carry, uniforms, starts, first_episode,
-                target_episodes) -> _Carry:
+def _record_goal(tables: RegionTables, distance, goal_vertex):
+    """Distances to the nearest goal found so far, after finding ``goal_vertex`` (Eq. 10.2)."""
+    offset = tables.coords - tables.coords[goal_vertex]
+    return jnp.minimum(distance, jnp.sqrt(jnp.sum(offset * offset, axis=-1)).astype(distance.dtype))
+
+
+def _run_until_event(spec, tables, fixed, distance, params, carry: _Carry, uniforms, index,
+                     starts, first_episode, target_episodes):
+    """Steps on ``uniforms[index:]`` until they run out, the target is reached, or a step finds
+    a new goal (the goal distances must then change before the next step)."""
     last = starts.shape[0] - 1
-    fixed = _fixed_rows(tables, carry.rows.dtype)
 
-    def body(inner, u):
+    def going(state):
+        inner, i = state
+        return (i < uniforms.shape[0]) & (inner.found < 0) & (inner.episodes < target_episodes)
+
+    def one_step(state):
+        inner, i = state
         start = starts[jnp.clip(inner.episodes - first_episode, 0, last)]
-        return _step(spec, tables, fixed, params, inner, u, start, target_episodes), None
+        inner = _step(spec, tables, fixed, distance, params, inner, uniforms[i], start,
+                      target_episodes)
+        return inner, i + 1
 
-    return jax.lax.scan(body, carry, uniforms)[0]
+    return jax.lax.while_loop(going, one_step, (carry._replace(found=jnp.int32(-1)), index))
+
+
+def _absorb_event(tables, distance, carry: _Carry):
+    """Update the goal distances if the last step found a new goal."""
+    distance = jax.lax.cond(
+        carry.found >= 0,
+        lambda d: _record_goal(tables, d, carry.found),
+        lambda d: d,
+        distance,
+    )
+    return distance, carry._replace(found=jnp.int32(-1))
 
 
 def run_steps(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
               uniforms, start_uniforms, target_episodes) -> LearnState:
     """Consume ``uniforms`` ``(T,)``, one a step, until ``target_episodes`` episodes are done.
 
-    The ``k``-th episode begun here starts from the non-goal vertex ``starts[floor(u * n)]``
-    with ``u = start_uniforms[k]``; steps after the target is reached change nothing.
+    The ``k``-th episode finished in this call is followed by an episode that starts from the
+    non-goal vertex ``starts[floor(u * n)]`` with ``u = start_uniforms[k]`` (the first episode
+    too, when the call begins between episodes, as :func:`learn_item` always does).
     """
+    fixed = _fixed_rows(tables, state.q.dtype)
     starts = tables.starts[uniform_index(start_uniforms, tables.n_starts)]
-    carry = _scan_steps(spec, tables, params, _to_carry(state), uniforms, starts,
-                        state.episodes, target_episodes)
-    return _from_carry(carry, state)
+
+    def going(outer):
+        inner, _, index = outer
+        return (index < uniforms.shape[0]) & (inner.episodes < target_episodes)
+
+    def run(outer):
+        inner, distance, index = outer
+        inner, index = _run_until_event(spec, tables, fixed, distance, params, inner, uniforms,
+                                        index, starts, state.episodes, target_episodes)
+        distance, inner = _absorb_event(tables, distance, inner)
+        return inner, distance, index
+
+    carry, distance, _ = jax.lax.while_loop(
+        going, run, (_to_carry(state), state.goal_distance, jnp.int32(0))
+    )
+    return _from_carry(carry, distance, state)
 
 
 def block_uniforms(key, block_episodes: int, dtype=jnp.float32):
@@ -341,23 +379,31 @@ def learn_item(spec: LearnSpec, tables: RegionTables, params: LearnParams, state
     ``spec.block_episodes``.
     """
     dtype = state.q.dtype
-    start_uniforms = block_uniforms(key, spec.block_episodes, dtype)
-    starts = tables.starts[uniform_index(start_uniforms, tables.n_starts)]
+    fixed = _fixed_rows(tables, dtype)
+    starts = tables.starts[uniform_index(block_uniforms(key, spec.block_episodes, dtype),
+                                         tables.n_starts)]
 
-    def unfinished(carry):
-        return carry[0].episodes < target_episodes
+    def going(outer):
+        return outer[0].episodes < target_episodes
 
-    def chunk_of_steps(carry):
-        # The next chunk's numbers do not depend on this chunk's steps, so XLA may draw them on
-        # another core while the steps run.
-        inner, uniforms, index = carry
-        following = chunk_uniforms(key, index + 1, spec.chunk, dtype)
-        inner = _scan_steps(spec, tables, params, inner, uniforms, starts, state.episodes,
-                            target_episodes)
-        return inner, following, index + 1
+    def run(outer):
+        inner, distance, uniforms, index, chunk_index = outer
+        inner, index = _run_until_event(spec, tables, fixed, distance, params, inner, uniforms,
+                                        index, starts, state.episodes, target_episodes)
+        distance, inner = _absorb_event(tables, distance, inner)
+        spent = index >= spec.chunk
+        uniforms = jax.lax.cond(
+            spent & (inner.episodes < target_episodes),
+            lambda: chunk_uniforms(key, chunk_index + 1, spec.chunk, dtype),
+            lambda: uniforms,
+        )
+        return (inner, distance, uniforms, jnp.where(spent, 0, index),
+                jnp.where(spent, chunk_index + 1, chunk_index))
 
-    carry = (_to_carry(state), chunk_uniforms(key, 0, spec.chunk, dtype), jnp.int32(0))
-    return _from_carry(jax.lax.while_loop(unfinished, chunk_of_steps, carry)[0], state)
+    outer = (_to_carry(state), state.goal_distance, chunk_uniforms(key, 0, spec.chunk, dtype),
+             jnp.int32(0), jnp.int32(0))
+    carry, distance, *_ = jax.lax.while_loop(going, run, outer)
+    return _from_carry(carry, distance, state)
 
 
 def _learn_batch(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,

@@ -98,7 +98,14 @@ def _thermal_with_small_budget(name):
                           run={"final_rollouts": 50})
 
 
-@pytest.mark.parametrize("name", ["thermal-2d", "thermal-2d-multi", "thermal-3d"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "thermal-2d",
+        pytest.param("thermal-2d-multi", marks=pytest.mark.slow),
+        pytest.param("thermal-3d", marks=pytest.mark.slow),
+    ],
+)
 def test_presets_find_a_region_around_every_strong_thermal(name):
     config = _thermal_with_small_budget(name)
     problem = driver.build_problem(config)
