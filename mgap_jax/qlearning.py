@@ -242,11 +242,11 @@ def _select(values, index):
 
 
 def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnParams,
-          carry: _Carry, u, start, target_episodes) -> _Carry:
+          carry: _Carry, u, start) -> _Carry:
     """One step of one item: ``u`` the step's uniform, ``start`` the vertex where the episode
-    starts if this step begins one; ``fixed`` the fixed rows, ``distance`` the goal distances."""
+    starts if this step begins one; ``fixed`` the fixed rows, ``distance`` the goal distances.
+    The caller runs steps only while the item's episode target is not reached."""
     n_actions = carry.rows.shape[1] - _LEARNED_EXTRA
-    active = carry.episodes < target_episodes
     position = jnp.where(carry.position < 0, start, carry.position)
     epsilon, gamma = exploration(spec, params, carry.episodes)
 
@@ -273,21 +273,21 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnP
     delta = params.alpha * (r + bootstrap - _select(values, action))
     column = jnp.arange(carry.rows.shape[1])
     increment = jnp.where(column == action, delta, 0.0) + jnp.where(column == n_actions, 1.0, 0.0)
-    new_here = learned_here + jnp.where(active, increment, 0.0).astype(carry.rows.dtype)
+    new_here = learned_here + increment.astype(carry.rows.dtype)
     rows = jax.lax.dynamic_update_slice(carry.rows, new_here[None], (position, 0))
 
     found = jnp.int32(-1)
     if spec.reward == "thermal":
-        found = jnp.where(active & done & (there[1] > 0), following, -1)
+        found = jnp.where(done & (there[1] > 0), following, -1)
 
     step = carry.step + 1
     ended = done | (step >= params.max_steps)
     return _Carry(
         rows=rows,
-        position=jnp.where(active, jnp.where(ended, -1, following), carry.position),
-        step=jnp.where(active, jnp.where(ended, 0, step), carry.step),
-        episodes=carry.episodes + (active & ended).astype(jnp.int32),
-        steps=carry.steps + active.astype(jnp.int32),
+        position=jnp.where(ended, -1, following),
+        step=jnp.where(ended, 0, step),
+        episodes=carry.episodes + ended.astype(jnp.int32),
+        steps=carry.steps + 1,
         found=found,
     )
 
@@ -311,8 +311,7 @@ def _run_until_event(spec, tables, fixed, distance, params, carry: _Carry, unifo
     def one_step(state):
         inner, i = state
         start = starts[jnp.clip(inner.episodes - first_episode, 0, last)]
-        inner = _step(spec, tables, fixed, distance, params, inner, uniforms[i], start,
-                      target_episodes)
+        inner = _step(spec, tables, fixed, distance, params, inner, uniforms[i], start)
         return inner, i + 1
 
     return jax.lax.while_loop(going, one_step, (carry._replace(found=jnp.int32(-1)), index))
