@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import chex
 import jax
 import jax.numpy as jnp
 
@@ -101,6 +102,11 @@ def evaluate_item(tables: RegionTables, q: jax.Array, previous_policy: jax.Array
 
 
 def _evaluate_batch(tables: RegionTables, q, previous_policy, max_steps, keys, n_rollouts: int):
+    batch, regions = keys.shape[:2]
+    n_vertices = tables.goal.shape[1]
+    chex.assert_shape(q, (batch, regions, n_vertices, None))
+    chex.assert_shape(previous_policy, (batch, regions, n_vertices))
+    chex.assert_shape(max_steps, (batch, regions))
     per_region = jax.vmap(evaluate_item, in_axes=(0, 0, 0, 0, 0, None))
     per_run = jax.vmap(per_region, in_axes=(None, 0, 0, 0, 0, None))
     return per_run(tables, q, previous_policy, max_steps, keys, n_rollouts)

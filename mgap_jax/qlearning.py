@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import chex
 import jax
 import jax.numpy as jnp
 import optax
@@ -408,6 +409,11 @@ def learn_item(spec: LearnSpec, tables: RegionTables, params: LearnParams, state
 def _learn_batch(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
                  keys, target_episodes) -> LearnState:
     batch, regions = keys.shape[:2]
+    n_vertices = tables.metric.shape[1]
+    chex.assert_shape(tables.metric, (regions, n_vertices))
+    chex.assert_shape(state.q, (batch, regions, n_vertices, None))
+    chex.assert_shape([state.visits, state.goal_distance], (batch, regions, n_vertices))
+    chex.assert_shape([target_episodes, params.alpha, params.max_steps], (batch, regions))
     flat = jax.tree_util.tree_map(lambda a: a.reshape((batch * regions,) + a.shape[2:]),
                                   (params, state, keys, target_episodes))
     region_of_item = jnp.tile(jnp.arange(regions, dtype=jnp.int32), batch)

@@ -104,3 +104,17 @@ def test_criteria_need_both_and_never_the_first_pause():
     assert not pc.criteria_met(evaluation(0.06, 1.0), jnp.bool_(False), **kwargs)
     assert not pc.criteria_met(evaluation(0.0, 0.97), jnp.bool_(False), **kwargs)
     assert pc.criteria_met(evaluation(0.049, 0.98), jnp.bool_(False), **kwargs)
+
+
+def test_batch_boundary_checks_shapes():
+    import pytest
+
+    grid, goal = _chain()
+    tables = jax.tree_util.tree_map(lambda a: a[None], _tables(grid, goal))
+    q = jnp.zeros((2, 1, grid.size, 2))
+    keys = jax.random.split(jax.random.key(0), 2).reshape(2, 1)
+    steps = jnp.full((2, 1), 40, jnp.int32)
+    good = pc.evaluate_batch(tables, q, jnp.zeros((2, 1, grid.size), jnp.int32), steps, keys, 10)
+    assert good.success.shape == (2, 1)
+    with pytest.raises(AssertionError):
+        pc.evaluate_batch(tables, q, jnp.zeros((2, 1, 3), jnp.int32), steps, keys, 10)
