@@ -1,0 +1,653 @@
+"""The eight basis families of Table II (SPEC 4) and their fits on N-D scattered data, in JAX.
+
+A genome is 7 bits: bits 1-3 the family, bits 4-7 the size ``b`` (0..15). Genomes are numbered
+``genome_index = family * 16 + b`` (0..127).
+
+==========  ======  ==========================================================================
+family      bits    basis
+==========  ======  ==========================================================================
+0           000     polynomial of total degree ``b`` (Legendre products, ``C(b+N, N)`` terms)
+1           001     trigonometric polynomial of total order ``b`` (see below)
+2           010     multilinear interpolation through ``(b+2)^N`` knots
+3           011     tensor-product natural cubic spline through ``(b+2)^N`` knots
+4           100     linear RBF ``phi = -(w r)``
+5           101     cubic RBF ``phi = (w r)^3``
+6           110     Gaussian RBF ``phi = exp(-(w r)^2 / sigma^2)``, ``sigma = 0.5``
+7           111     multiquadric RBF ``phi = sqrt((w r)^2 + sigma^2)``, ``sigma = 0.5``
+==========  ======  ==========================================================================
+
+Conventions
+-----------
+* Scaling. Each axis is mapped from the data's bounding box ``[lo, hi]`` to ``t`` in
+  ``[-1, 1]`` (polynomial, trigonometric) or ``u = (t + 1) / 2`` in ``[0, 1]`` (grids). An axis of
+  zero extent maps to ``t = 0`` (``u = 1/2``), never to NaN.
+* Polynomial: products of normalized Legendre polynomials ``sqrt(2k+1) P_k(t_a)`` with
+  ``sum_a k_a <= b``; they span exactly the monomials of total degree ``<= b`` and are far better
+  conditioned on the box than monomials.
+* Trigonometric polynomial of order ``b``: products over the axes of ``g(theta_a)`` with
+  ``theta_a = pi t_a`` and ``g`` one of ``1, cos(k theta), sin(k theta)`` (``k >= 1``), keeping the
+  products whose orders sum to at most ``b`` (total order, as for the polynomials). The bounding
+  box is one period (the textbook Fourier basis, orthogonal on a uniform grid); total order keeps
+  the column count polynomial in ``b`` in N-D (481 terms for ``b = 15`` in 2-D, against 961 for
+  the tensor order) and nests like the polynomial family. Term count:
+  ``sum_j C(N, j) 2^j C(b, j)``.
+* Grids: ``(b+2)`` uniform knots per axis over the bounding box, edges included (Eq. 4.5).
+  Interpolation knots take the value of the nearest data point, nearest in the scaled
+  coordinates ``u`` (each axis of the box mapped to ``[0, 1]``); the approximation interpolates
+  the knots (no least squares). The natural cubic spline is built axis by axis (tensor product)
+  with zero second derivative at the end knots.
+* RBF centres are the same grid; ``w = 2 / ||x_max - x_min||`` and ``r`` are in the original
+  (unscaled) units (Eq. 4.6); computed as ``w r = 2 ||ext * (u - u_c)|| / ||ext||``.
+* Least squares: an SVD of the design matrix with numpy's default cut-off
+  (``eps * max(n, m) * s_max``), which gives the minimum-norm solution when there are more
+  unknowns than points (the dissertation fitted 289 RBF centres to 187 points).
+* Fitness: mean squared error of the fit on the data (Eq. 4.8), plus
+  ``size_penalty * n_parameters`` when a penalty is asked for.
+* ``n_parameters``: polynomial and trigonometric fits store their coefficients
+  (``n_basis``); grid families store the centres (or knots) coordinates and the weights (or knot
+  values), ``n_basis * (N + 1)`` - the dissertation's "centres + weights", comparable with the
+  ``N + 1`` numbers of a state-action pair. The ``2N`` bounding-box numbers are not counted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+N_FAMILIES = 8
+N_SIZES = 16
+N_GENOMES = N_FAMILIES * N_SIZES
+SIGMA = 0.5
+MIN_POINTS = 2
+
+POLYNOMIAL, TRIGONOMETRIC, LINEAR_INTERP, SPLINE_INTERP = 0, 1, 2, 3
+LINEAR_RBF, CUBIC_RBF, GAUSSIAN_RBF, MULTIQUADRIC_RBF = 4, 5, 6, 7
+FAMILY_NAMES = (
+    "polynomial",
+    "trigonometric polynomial",
+    "linear interpolation",
+    "cubic spline interpolation",
+    "linear RBF",
+    "cubic RBF",
+    "Gaussian RBF",
+    "multiquadric RBF",
+)
+_LSQ_FAMILIES = (POLYNOMIAL, TRIGONOMETRIC, LINEAR_RBF, CUBIC_RBF, GAUSSIAN_RBF, MULTIQUADRIC_RBF)
+_INTERP_FAMILIES = (LINEAR_INTERP, SPLINE_INTERP)
+_RBF_FAMILIES = (LINEAR_RBF, CUBIC_RBF, GAUSSIAN_RBF, MULTIQUADRIC_RBF)
+
+# Genomes of one family whose widths lie within this ratio share one padded lax.map.
+_GROUP_RATIO = 1.6
+_CHEAP_FLOPS = 1e9
+# Elements of one (knots x points) distance block in the nearest-knot search.
+_NEAREST_BLOCK = 1 << 21
+
+
+# --------------------------------------------------------------------------------------------
+# Genomes
+# --------------------------------------------------------------------------------------------
+
+
+def _check_index(index) -> tuple[int, int]:
+    index = int(index)
+    if not 0 <= index < N_GENOMES:
+        raise ValueError(f"genome index must be in 0..{N_GENOMES - 1}, got {index}")
+    return divmod(index, N_SIZES)
+
+
+def genome_index(bits: str) -> int:
+    """Inverse of :func:`genome_bits`: ``'0111001'`` -> 57."""
+    if len(bits) != 7 or set(bits) - {"0", "1"}:
+        raise ValueError(f"a genome is 7 bits of 0/1, got {bits!r}")
+    return int(bits, 2)
+
+
+def genome_bits(index) -> str:
+    """The 7-bit string of a genome: family in bits 1-3, size in bits 4-7."""
+    family, b = _check_index(index)
+    return f"{family:03b}{b:04b}"
+
+
+def n_basis(index, ndim: int) -> int:
+    """Number of basis functions (or knots) of a genome in ``ndim`` dimensions."""
+    family, b = _check_index(index)
+    ndim = int(ndim)
+    if family == POLYNOMIAL:
+        return math.comb(b + ndim, ndim)
+    if family == TRIGONOMETRIC:
+        return sum(math.comb(ndim, j) * 2**j * math.comb(b, j) for j in range(ndim + 1))
+    return (b + 2) ** ndim
+
+
+def n_parameters(index, ndim: int) -> int:
+    """Stored numbers of a fit: coefficients (polynomial, trigonometric) or, for the grid
+    families, knot/centre coordinates plus values/weights, ``n_basis * (ndim + 1)``."""
+    family, _ = _check_index(index)
+    m = n_basis(index, ndim)
+    return m if family in (POLYNOMIAL, TRIGONOMETRIC) else m * (int(ndim) + 1)
+
+
+def describe(index, ndim: int | None = None) -> str:
+    """The genome in words, e.g. ``describe(57, 2)`` ->
+    ``'cubic spline interpolation, 11 knots per axis (121)'``."""
+    family, b = _check_index(index)
+    name = FAMILY_NAMES[family]
+    if family in (POLYNOMIAL, TRIGONOMETRIC):
+        what = "degree" if family == POLYNOMIAL else "order"
+        text = f"{name} of total {what} {b}"
+        return text if ndim is None else f"{text} ({n_basis(index, ndim)} terms)"
+    unit = "knots" if family in _INTERP_FAMILIES else "centres"
+    text = f"{name}, {b + 2} {unit} per axis"
+    return text if ndim is None else f"{text} ({n_basis(index, ndim)})"
+
+
+# --------------------------------------------------------------------------------------------
+# Static tables (host side, cached)
+# --------------------------------------------------------------------------------------------
+
+
+@functools.cache
+def _multi_indices(ndim: int, degree: int) -> np.ndarray:
+    """All ``k`` in N^ndim with ``sum(k) <= degree``, shape (C(degree+ndim, ndim), ndim)."""
+    out = [k for k in itertools.product(range(degree + 1), repeat=ndim) if sum(k) <= degree]
+    out.sort(key=lambda k: (sum(k), k))
+    return np.asarray(out, dtype=np.int32).reshape(-1, ndim)
+
+
+@functools.cache
+def _trig_codes(ndim: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis codes of the trigonometric terms of total order <= ``order`` and their orders.
+
+    Code 0 is the constant, ``2k - 1`` is ``cos(k theta)``, ``2k`` is ``sin(k theta)``."""
+    codes = []
+    for k in _multi_indices(ndim, order):
+        choices = [(0,) if ka == 0 else (2 * ka - 1, 2 * ka) for ka in k]
+        codes.extend(itertools.product(*choices))
+    codes = np.asarray(codes, dtype=np.int32).reshape(-1, ndim)
+    orders = ((codes + 1) // 2).sum(axis=1).astype(np.int32)
+    return codes, orders
+
+
+@functools.cache
+def _spline_second_derivative_table() -> np.ndarray:
+    """For every ``b``, the (b+2, b+2) matrix mapping knot values to the natural cubic spline's
+    second derivatives (in units of ``u``, knot spacing ``h = 1/(b+1)``); padded to
+    (16, 17, 17)."""
+    table = np.zeros((N_SIZES, N_SIZES + 1, N_SIZES + 1))
+    for b in range(N_SIZES):
+        k = b + 2
+        interior = k - 2
+        if interior == 0:
+            continue
+        h = 1.0 / (b + 1)
+        a = 4.0 * np.eye(interior) + np.eye(interior, k=1) + np.eye(interior, k=-1)
+        rhs = np.zeros((interior, k))
+        for i in range(interior):
+            rhs[i, i : i + 3] = np.array([1.0, -2.0, 1.0]) * 6.0 / h**2
+        table[b, 1 : k - 1, :k] = np.linalg.solve(a, rhs)
+    return table
+
+
+# --------------------------------------------------------------------------------------------
+# Basis evaluation (traceable)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Box:
+    lo: jax.Array
+    hi: jax.Array
+
+    def t(self, x):
+        ext = self.hi - self.lo
+        span = jnp.where(ext > 0, ext, jnp.ones_like(ext))
+        return (2.0 * x - (self.lo + self.hi)) / span
+
+    def u(self, x):
+        return 0.5 * (self.t(x) + 1.0)
+
+    def rbf_scale(self):
+        ext = self.hi - self.lo
+        norm = jnp.sqrt(jnp.sum(ext * ext))
+        return jnp.where(norm > 0, 2.0 * ext / jnp.where(norm > 0, norm, 1.0), 0.0)
+
+
+def _box_of(x) -> _Box:
+    return _Box(jnp.min(x, axis=0), jnp.max(x, axis=0))
+
+
+def _legendre_columns(t, degree: int, multi: np.ndarray):
+    """Products of normalized Legendre polynomials; t (n, N), multi (m, N) -> (n, m)."""
+    p = [jnp.ones_like(t)]
+    if degree >= 1:
+        p.append(t)
+    for k in range(1, degree):
+        p.append(((2 * k + 1) * t * p[k] - k * p[k - 1]) / (k + 1))
+    p = jnp.stack(p, axis=-1)  # (n, N, degree+1)
+    p = p * jnp.sqrt(2.0 * jnp.arange(degree + 1, dtype=t.dtype) + 1.0)
+    out = jnp.ones((t.shape[0], multi.shape[0]), t.dtype)
+    for a in range(t.shape[1]):
+        out = out * p[:, a, multi[:, a]]
+    return out
+
+
+def _trig_columns(t, order: int, codes: np.ndarray):
+    theta = jnp.pi * t
+    g = [jnp.ones_like(t)]
+    for k in range(1, order + 1):
+        g.extend([jnp.cos(k * theta), jnp.sin(k * theta)])
+    g = jnp.stack(g, axis=-1)  # (n, N, 2 order + 1)
+    out = jnp.ones((t.shape[0], codes.shape[0]), t.dtype)
+    for a in range(t.shape[1]):
+        out = out * g[:, a, codes[:, a]]
+    return out
+
+
+def _grid_coords(j, b, ndim: int, dtype):
+    """Scaled coordinates (len(j), ndim) of flat grid indices ``j`` on ``(b+2)^ndim`` knots."""
+    base = b + 2
+    coords = []
+    for a in range(ndim):
+        digit = (j // base**a) % base
+        coords.append(digit.astype(dtype) / (b + 1).astype(dtype))
+    return jnp.stack(coords, axis=-1)
+
+
+def _rbf_columns(family: int, u, scale, b, width: int):
+    """RBF design matrix (n, width); columns past ``(b+2)^N`` are zero."""
+    ndim = u.shape[1]
+    b = jnp.asarray(b, jnp.int32)
+    j = jnp.arange(width, dtype=jnp.int32)
+    centres = _grid_coords(j, b, ndim, u.dtype)
+    wr2 = jnp.zeros((u.shape[0], width), u.dtype)
+    for a in range(ndim):
+        d = scale[a] * (u[:, a, None] - centres[None, :, a])
+        wr2 = wr2 + d * d
+    if family == LINEAR_RBF:
+        phi = -jnp.sqrt(wr2)
+    elif family == CUBIC_RBF:
+        phi = wr2 * jnp.sqrt(wr2)
+    elif family == GAUSSIAN_RBF:
+        phi = jnp.exp(-wr2 / SIGMA**2)
+    else:
+        phi = jnp.sqrt(wr2 + SIGMA**2)
+    valid = j < (b + 2) ** ndim
+    return jnp.where(valid[None, :], phi, 0.0)
+
+
+def _cardinal(ua, b, kpad: int, spline: bool):
+    """Cardinal functions of 1-D interpolation through b+2 uniform knots on [0, 1], evaluated
+    at ``ua`` (n,) -> (n, kpad); columns past b+1 are zero."""
+    b = jnp.asarray(b, jnp.int32)
+    bf = (b + 1).astype(ua.dtype)
+    pos = ua * bf
+    k = jnp.clip(jnp.floor(pos), 0, b).astype(jnp.int32)
+    s = (pos - k.astype(ua.dtype))[:, None]
+    ek = jax.nn.one_hot(k, kpad, dtype=ua.dtype)
+    ek1 = jax.nn.one_hot(k + 1, kpad, dtype=ua.dtype)
+    c = (1.0 - s) * ek + s * ek1
+    if spline:
+        table = jnp.asarray(_spline_second_derivative_table()[:, :kpad, :kpad], ua.dtype)
+        mm = table[b]
+        r = 1.0 - s
+        c = c + ((r**3 - r) * mm[k] + (s**3 - s) * mm[k + 1]) / (6.0 * bf * bf)
+    return c
+
+
+def _tensor_eval(values, cards):
+    """sum_J values[..., J] prod_a cards[a][i, J_a]; values (D, K, ..., K) -> (D, n)."""
+    out = jnp.einsum("...j,ij->...i", values, cards[-1])
+    for c in reversed(cards[:-1]):
+        out = jnp.einsum("...ji,ij->...i", out, c)
+    return out
+
+
+def _nearest_knots(u, b, kpad: int):
+    """Index of the data point nearest (in u) to each of the kpad^N padded grid knots."""
+    n, ndim = u.shape
+    n_knots = kpad**ndim
+    block = max(1, min(n_knots, _NEAREST_BLOCK // max(n, 1)))
+    n_blocks = -(-n_knots // block)
+    b = jnp.asarray(b, jnp.int32)
+    bf = (b + 1).astype(u.dtype)
+
+    def one(start):
+        j = start + jnp.arange(block, dtype=jnp.int32)
+        d2 = jnp.zeros((block, n), u.dtype)
+        for a in range(ndim):
+            digit = (j // kpad**a) % kpad
+            diff = u[None, :, a] - (digit.astype(u.dtype) / bf)[:, None]
+            d2 = d2 + diff * diff
+        return jnp.argmin(d2, axis=1)
+
+    starts = jnp.arange(n_blocks, dtype=jnp.int32) * block
+    return jax.lax.map(one, starts).reshape(-1)[:n_knots]
+
+
+def _interp_predict(values, u, b, kpad: int, spline: bool):
+    cards = [_cardinal(u[:, a], b, kpad, spline) for a in range(u.shape[1])]
+    ndim = u.shape[1]
+    shape = (values.shape[0],) + (kpad,) * ndim
+    # flat knot index has axis 0 fastest: reverse the axes of the C-order reshape
+    grid = jnp.transpose(values.reshape(shape), (0,) + tuple(range(ndim, 0, -1)))
+    return _tensor_eval(grid, cards)
+
+
+def _svd_project(phi, ys, m_true):
+    """Least-squares residuals of the rows of ``ys`` (D, n) on the columns of ``phi`` (n, m).
+
+    The SVD is taken of the small triangular factor of a QR decomposition (of ``phi`` when
+    n >= m, of ``phi.T`` otherwise), which is both stable and much faster on CPU than a direct
+    SVD of a tall matrix. Singular values below ``eps * max(n, m_true) * s_max`` (numpy's
+    ``lstsq`` default) are dropped, giving the minimum-norm solution. Returns the residuals
+    (D, n) and ``(u, s, vt, keep)`` with ``phi = u diag(s) vt``."""
+    n, m = phi.shape
+    if n >= m:
+        q, r = jnp.linalg.qr(phi)  # q (n, m), r (m, m)
+        ur, s, vt = jnp.linalg.svd(r)
+        u = q @ ur
+    else:
+        q, r = jnp.linalg.qr(phi.T)  # q (m, n), r (n, n); phi = r.T q.T
+        u, s, vtr = jnp.linalg.svd(r.T)
+        vt = vtr @ q.T
+    eps = jnp.finfo(phi.dtype).eps
+    tol = eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
+    keep = s > tol
+    coef = (u.T @ ys.T) * keep[:, None]  # (k, D)
+    resid = ys - (u @ coef).T
+    return resid, (u, s, vt, keep)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------------
+
+
+def _default_float():
+    return jnp.asarray(0.0).dtype
+
+
+def _prepare(x, ys, multi: bool):
+    x_np = np.asarray(x)
+    ys_np = np.asarray(ys)
+    if x_np.ndim == 1:
+        x_np = x_np[:, None]
+    if x_np.ndim != 2:
+        raise ValueError(f"x must have shape (n, N), got shape {np.shape(x)}")
+    want = 2 if multi else 1
+    if ys_np.ndim != want:
+        what = "ys must have shape (D, n)" if multi else "y must have shape (n,)"
+        raise ValueError(f"{what}, got shape {ys_np.shape}")
+    n = x_np.shape[0]
+    if ys_np.shape[-1] != n:
+        raise ValueError(
+            f"mismatched shapes: x has {n} points but the values have shape {ys_np.shape}"
+        )
+    if n < MIN_POINTS:
+        raise ValueError(
+            f"too few data points: {n}; the families need at least {MIN_POINTS} "
+            "(a bounding box and a constant fit)"
+        )
+    if x_np.shape[1] < 1:
+        raise ValueError("x must have at least one coordinate axis")
+    for name, arr in (("x", x_np), ("y", ys_np)):
+        if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
+            raise ValueError(f"{name} must be real numbers, got dtype {arr.dtype}")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            kind = "NaN" if np.isnan(arr).any() else "infinite"
+            raise ValueError(f"{name} contains {kind} values ({int(bad.sum())} non-finite)")
+    dtypes = [a.dtype for a in (x_np, ys_np) if np.issubdtype(a.dtype, np.floating)]
+    dtype = np.result_type(*dtypes) if dtypes else _default_float()
+    dtype = jax.dtypes.canonicalize_dtype(dtype)  # float64 -> float32 without x64
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = _default_float()
+    return jnp.asarray(x_np, dtype), jnp.asarray(ys_np, dtype)
+
+
+# --------------------------------------------------------------------------------------------
+# Fitness tables
+# --------------------------------------------------------------------------------------------
+
+
+def _feasible(family, b, n, ndim, max_gene, max_basis, allow_underdetermined) -> bool:
+    if b > max_gene:
+        return False
+    m = n_basis(family * N_SIZES + b, ndim)
+    if max_basis is not None and m > max_basis:
+        return False
+    if not allow_underdetermined and family in _LSQ_FAMILIES and m > n:
+        return False
+    return True
+
+
+def _groups(bs, widths, n):
+    """Split the (sorted) sizes into runs whose widths lie within _GROUP_RATIO; when even the
+    widest matrix is cheap, keep one group (one lax.map) to save compile time."""
+    if not bs or n * widths[max(bs)] ** 2 <= _CHEAP_FLOPS:
+        return [list(bs)] if bs else []
+    groups, current = [], []
+    for b in bs:
+        if current and widths[b] > _GROUP_RATIO * widths[current[0]]:
+            groups.append(current)
+            current = []
+        current.append(b)
+    if current:
+        groups.append(current)
+    return groups
+
+
+def feasible_mask(
+    n_points: int, ndim: int, *, max_gene=15, max_basis=None, allow_underdetermined=True
+) -> np.ndarray:
+    """Boolean (128,): which genomes pass the caps (the others get fitness +inf)."""
+    return np.array(
+        [
+            _feasible(
+                g // N_SIZES,
+                g % N_SIZES,
+                n_points,
+                ndim,
+                max_gene,
+                max_basis,
+                allow_underdetermined,
+            )
+            for g in range(N_GENOMES)
+        ]
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("max_gene", "max_basis", "allow_underdetermined"))
+def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined):
+    n, ndim = x.shape
+    n_sets = ys.shape[0]
+    box = _box_of(x)
+    t = box.t(x)
+    u = box.u(x)
+    scale = box.rbf_scale()
+    out = jnp.full((n_sets, N_GENOMES), jnp.inf, x.dtype)
+
+    for family in range(N_FAMILIES):
+        bs = [
+            b
+            for b in range(N_SIZES)
+            if _feasible(family, b, n, ndim, max_gene, max_basis, allow_underdetermined)
+        ]
+        widths = {b: n_basis(family * N_SIZES + b, ndim) for b in bs}
+        for group in _groups(bs, widths, n):
+            top = max(group)
+            width = widths[top]
+            b_arr = jnp.asarray(group, jnp.int32)
+            m_arr = jnp.asarray([widths[b] for b in group], jnp.int32)
+
+            if family in (POLYNOMIAL, TRIGONOMETRIC):
+                if family == POLYNOMIAL:
+                    multi = _multi_indices(ndim, top)
+                    full = _legendre_columns(t, top, multi)
+                    tags = jnp.asarray(multi.sum(axis=1))
+                else:
+                    codes, orders = _trig_codes(ndim, top)
+                    full = _trig_columns(t, top, codes)
+                    tags = jnp.asarray(orders)
+
+                def body(args, full=full, tags=tags):
+                    b, m = args
+                    phi = jnp.where(tags[None, :] <= b, full, 0.0)
+                    resid, _ = _svd_project(phi, ys, m)
+                    return jnp.mean(resid * resid, axis=1)
+
+            elif family in _RBF_FAMILIES:
+
+                def body(args, family=family, width=width):
+                    b, m = args
+                    phi = _rbf_columns(family, u, scale, b, width)
+                    resid, _ = _svd_project(phi, ys, m)
+                    return jnp.mean(resid * resid, axis=1)
+
+            else:
+                kpad = top + 2
+
+                def body(args, kpad=kpad, spline=family == SPLINE_INTERP):
+                    b, _ = args
+                    nearest = _nearest_knots(u, b, kpad)
+                    pred = _interp_predict(ys[:, nearest], u, b, kpad, spline)
+                    resid = ys - pred
+                    return jnp.mean(resid * resid, axis=1)
+
+            mse = jax.lax.map(body, (b_arr, m_arr))  # (G, D)
+            out = out.at[:, family * N_SIZES + b_arr].set(mse.T)
+    return out
+
+
+def fitness_tables(
+    x, ys, *, max_gene=15, max_basis=None, allow_underdetermined=True, size_penalty=0.0
+) -> jax.Array:
+    """Fitness of every genome on several data sets ``ys`` (D, n) on the same points x (n, N):
+    (D, 128), one compiled call. Genomes past ``max_gene`` or ``max_basis`` (and, with
+    ``allow_underdetermined=False``, least-squares genomes with more unknowns than points) get
+    +inf and are never built."""
+    x, ys = _prepare(x, ys, multi=True)
+    max_gene = int(max_gene)
+    max_basis = None if max_basis is None else int(max_basis)
+    table = _tables_impl(
+        x,
+        ys,
+        max_gene=max_gene,
+        max_basis=max_basis,
+        allow_underdetermined=bool(allow_underdetermined),
+    )
+    if size_penalty:
+        ndim = x.shape[1]
+        params = jnp.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], table.dtype)
+        table = table + float(size_penalty) * params
+    return table
+
+
+def fitness_table(x, y, **options) -> jax.Array:
+    """Fitness (mean squared error, Eq. 4.8) of all 128 genomes on one data set: (128,).
+    Options as for :func:`fitness_tables`."""
+    y_np = np.asarray(y)
+    if y_np.ndim != 1:
+        raise ValueError(f"y must have shape (n,), got shape {y_np.shape}")
+    return fitness_tables(x, y_np[None, :], **options)[0]
+
+
+# --------------------------------------------------------------------------------------------
+# A single fit
+# --------------------------------------------------------------------------------------------
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Fit:
+    """A fitted approximation: genome, bounding box, and weights (least-squares families) or
+    knot values (interpolation families, flat over the (b+2)^N grid, axis 0 fastest)."""
+
+    lo: jax.Array
+    hi: jax.Array
+    coef: jax.Array
+    mse: jax.Array
+    index: int = dataclasses.field(metadata=dict(static=True))
+
+    @property
+    def family(self) -> int:
+        return self.index // N_SIZES
+
+    @property
+    def size(self) -> int:
+        return self.index % N_SIZES
+
+    @property
+    def ndim(self) -> int:
+        return int(self.lo.shape[0])
+
+    @property
+    def bits(self) -> str:
+        return genome_bits(self.index)
+
+    @property
+    def n_parameters(self) -> int:
+        return n_parameters(self.index, self.ndim)
+
+    def describe(self) -> str:
+        return describe(self.index, self.ndim)
+
+    def predict(self, points) -> jax.Array:
+        points = jnp.asarray(points, self.coef.dtype)
+        if points.ndim == 1 and self.ndim == 1:
+            points = points[:, None]
+        if points.ndim != 2 or points.shape[1] != self.ndim:
+            raise ValueError(f"points must have shape (n, {self.ndim}), got shape {points.shape}")
+        return _predict(self, points)
+
+
+def _design(index: int, box: _Box, x):
+    family, b = divmod(index, N_SIZES)
+    ndim = x.shape[1]
+    if family == POLYNOMIAL:
+        return _legendre_columns(box.t(x), b, _multi_indices(ndim, b))
+    if family == TRIGONOMETRIC:
+        return _trig_columns(box.t(x), b, _trig_codes(ndim, b)[0])
+    return _rbf_columns(family, box.u(x), box.rbf_scale(), b, n_basis(index, ndim))
+
+
+@jax.jit
+def _predict(fit: Fit, points):
+    family, b = divmod(fit.index, N_SIZES)
+    box = _Box(fit.lo, fit.hi)
+    if family in _INTERP_FAMILIES:
+        return _interp_predict(fit.coef[None, :], box.u(points), b, b + 2, family == SPLINE_INTERP)[
+            0
+        ]
+    return _design(fit.index, box, points) @ fit.coef
+
+
+@functools.partial(jax.jit, static_argnames=("index",))
+def _fit_impl(x, y, index: int):
+    family, b = divmod(index, N_SIZES)
+    box = _box_of(x)
+    if family in _INTERP_FAMILIES:
+        values = y[_nearest_knots(box.u(x), b, b + 2)]
+        pred = _interp_predict(values[None, :], box.u(x), b, b + 2, family == SPLINE_INTERP)[0]
+        return box.lo, box.hi, values, jnp.mean((y - pred) ** 2)
+    phi = _design(index, box, x)
+    resid, (u, s, vt, keep) = _svd_project(phi, y[None, :], phi.shape[1])
+    inv_s = jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)
+    coef = vt.T @ (inv_s * (u.T @ y))
+    return box.lo, box.hi, coef, jnp.mean(resid[0] ** 2)
+
+
+def fit(x, y, index) -> Fit:
+    """Fit genome ``index`` to the data (x (n, N), y (n,)) and return the :class:`Fit`."""
+    _check_index(index)
+    if np.ndim(y) != 1:
+        raise ValueError(f"y must have shape (n,), got shape {np.shape(y)}")
+    x, ys = _prepare(x, np.asarray(y)[None, :], multi=True)
+    lo, hi, coef, mse = _fit_impl(x, ys[0], int(index))
+    return Fit(lo=lo, hi=hi, coef=coef, mse=mse, index=int(index))
