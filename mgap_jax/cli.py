@@ -98,6 +98,32 @@ def _plot(args) -> int:
     return 0
 
 
+def _fit(args) -> int:
+    import json
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from mgap_jax import approximation
+
+    x, y = approximation.read_data(args.data)
+    result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene)
+    if args.json:
+        out = result.as_dict()
+        print(json.dumps({k: out[k] for k in ("genome", "family", "size", "fitness",
+                                              "parameters")}))
+    else:
+        print(f"genome {result.genome}: {result.describe()}")
+        print(f"fitness (MSE) {result.fitness:.6g}; {result.parameters} stored parameters; "
+              f"{result.generations} generations")
+    if args.plot:
+        target = Path(args.plot_out) if args.plot_out else Path(args.data).with_suffix(".fit.png")
+        approximation.draw(result, x, y, target, title=Path(args.data).name)
+        if not args.json:
+            print(f"figure: {target}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(
         prog="mgap",
@@ -119,6 +145,17 @@ def parser() -> argparse.ArgumentParser:
 
     listing = commands.add_parser("list", help="list problems and presets")
     listing.set_defaults(handler=_list)
+
+    fitting = commands.add_parser(
+        "fit", help="choose and fit a basis to a data file with the GA (float64)"
+    )
+    fitting.add_argument("data", metavar="DATA", help=".csv or .npz; last column the values")
+    fitting.add_argument("--seed", type=int, default=0, help="GA seed")
+    fitting.add_argument("--max-gene", type=int, default=15, help="cap on the second gene")
+    fitting.add_argument("--json", action="store_true", help="print one JSON object")
+    fitting.add_argument("--plot", action="store_true", help="draw the fit and the GA history")
+    fitting.add_argument("--plot-out", help="figure path (default DATA.fit.png)")
+    fitting.set_defaults(handler=_fit)
 
     plot = commands.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", metavar="RUN_DIR")

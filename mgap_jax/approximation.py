@@ -1,0 +1,195 @@
+"""Function approximation chosen by the GA (Lampton 2009, Ch. IV), for any data set.
+
+:func:`fit` computes the fitness (mean squared error, Eq. 4.8) of every genome of Table II on the
+data in one compiled call (:func:`mgap_jax.basis.fitness_table`), runs the GA of
+:mod:`mgap_jax.genetic` on that table, and fits the winning genome. The result carries the
+genome, its meaning in words, the number of stored parameters and the GA's per-generation history
+(best and mean fitness, average distance between individuals), as Fig. 7-12 of the dissertation
+show it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from mgap_jax import basis, genetic
+
+
+@dataclass(frozen=True)
+class Approximation:
+    """The GA's chosen approximation of one data set.
+
+    Attributes:
+      fit: the fitted basis (:class:`mgap_jax.basis.Fit`), with ``predict``.
+      genome: the bit string (``"0000010"``: polynomial of degree 2).
+      family: the basis family in words.
+      size: the second gene ``b`` (degree, order, or knots/centres per axis minus 2).
+      fitness: the mean squared error of the fit on the data.
+      parameters: the numbers the approximation stores.
+      generations: generations the GA ran after the initial population.
+      best_history, mean_history, distance_history: per generation (index 0: the initial
+        population).
+    """
+
+    fit: basis.Fit
+    genome: str
+    family: str
+    size: int
+    fitness: float
+    parameters: int
+    generations: int
+    best_history: np.ndarray
+    mean_history: np.ndarray
+    distance_history: np.ndarray
+
+    def predict(self, points) -> np.ndarray:
+        return np.asarray(self.fit.predict(points))
+
+    def describe(self) -> str:
+        return self.fit.describe()
+
+    def as_dict(self) -> dict:
+        return {
+            "genome": self.genome,
+            "family": self.family,
+            "size": self.size,
+            "fitness": self.fitness,
+            "parameters": self.parameters,
+            "description": self.describe(),
+            "generations": self.generations,
+        }
+
+
+def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | None = None,
+        allow_underdetermined: bool = True, size_penalty: float = 0.0,
+        config: genetic.GAConfig = genetic.DEFAULT_CONFIG) -> Approximation:
+    """Choose and fit the approximation of ``y`` over the points ``x`` with the GA.
+
+    Args:
+      x: ``(n, N)`` (or ``(n,)``) coordinates of the data.
+      y: ``(n,)`` values.
+      key: PRNG key of the GA (``jax.random.key(seed)`` when omitted).
+      max_gene, max_basis: caps; genomes past them get infinite fitness and are never chosen.
+      allow_underdetermined: allow fits with more unknowns than points (minimum norm).
+      size_penalty: added to the fitness per stored parameter (the dissertation's Rec. 5).
+      config: the GA settings (Table I by default).
+
+    Returns:
+      The :class:`Approximation` of the best genome found.
+    """
+    x = np.asarray(x)
+    if x.ndim == 1:
+        x = x[:, None]
+    key = jax.random.key(seed) if key is None else key
+    table = basis.fitness_table(
+        x, y, max_gene=max_gene, max_basis=max_basis,
+        allow_underdetermined=allow_underdetermined, size_penalty=size_penalty,
+    )
+    result = genetic.run(key, table, config)
+    index = int(result.best_index)
+    chosen = basis.fit(x, y, index)
+    return Approximation(
+        fit=chosen,
+        genome=basis.genome_bits(index),
+        family=basis.FAMILY_NAMES[index // basis.N_SIZES],
+        size=index % basis.N_SIZES,
+        fitness=float(result.best_fitness),
+        parameters=int(basis.n_parameters(index, x.shape[1])),
+        generations=int(result.generations),
+        best_history=np.asarray(result.best_history),
+        mean_history=np.asarray(result.mean_history),
+        distance_history=np.asarray(result.distance_history),
+    )
+
+
+def read_data(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """A data file: CSV (comma- or whitespace-separated, ``#`` comments, an optional header
+    line) or NPZ (arrays ``x`` and ``y``, or one 2-D array); the last column holds the values,
+    the others the coordinates."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"data: no such file {str(path)!r}")
+    if path.suffix == ".npz":
+        with np.load(path) as archive:
+            if "x" in archive and "y" in archive:
+                x, y = np.asarray(archive["x"], float), np.asarray(archive["y"], float)
+                return (x[:, None] if x.ndim == 1 else x), y
+            table = np.asarray(archive[archive.files[0]], float)
+    else:
+        text = path.read_text().splitlines()
+        rows = [line for line in text if line.strip() and not line.lstrip().startswith("#")]
+        delimiter = "," if rows and "," in rows[0] else None
+        try:
+            float((rows[0].split(delimiter) if rows else ["x"])[0])
+        except ValueError:
+            rows = rows[1:]  # a header line
+        try:
+            table = np.loadtxt(rows, delimiter=delimiter, ndmin=2)
+        except ValueError as error:
+            raise ValueError(f"data: {path} is not a table of numbers ({error})") from None
+    if table.ndim != 2 or table.shape[1] < 2:
+        raise ValueError(
+            f"data: expected at least two columns (coordinates, then values), got shape "
+            f"{table.shape}"
+        )
+    return table[:, :-1], table[:, -1]
+
+
+def draw(approximation: Approximation, x, y, path: str | Path, title: str = "") -> Path:
+    """The data with the fit (1-D: curve; 2-D: contours) and the GA history (Fig. 7-12 style)."""
+    from matplotlib.figure import Figure
+
+    x = np.asarray(x)
+    x = x[:, None] if x.ndim == 1 else x
+    figure = Figure(figsize=(11, 4.2), dpi=120)
+    data_axes, history_axes = figure.subplots(1, 2)
+    if x.shape[1] == 1:
+        order = np.argsort(x[:, 0])
+        dense = np.linspace(x[:, 0].min(), x[:, 0].max(), 400)
+        data_axes.plot(x[order, 0], y[order], ".", ms=3, label="data")
+        data_axes.plot(dense, approximation.predict(dense[:, None]), "-", label="fit")
+        data_axes.set_xlabel("x")
+        data_axes.set_ylabel("y")
+        data_axes.legend()
+    elif x.shape[1] == 2:
+        a = np.linspace(x[:, 0].min(), x[:, 0].max(), 120)
+        b = np.linspace(x[:, 1].min(), x[:, 1].max(), 120)
+        grid = np.stack(np.meshgrid(a, b, indexing="xy"), axis=-1).reshape(-1, 2)
+        values = approximation.predict(grid).reshape(b.size, a.size)
+        contours = data_axes.contourf(a, b, values, levels=24, cmap="viridis")
+        data_axes.scatter(x[:, 0], x[:, 1], c=y, s=4, cmap="viridis", edgecolors="k",
+                          linewidths=0.1)
+        figure.colorbar(contours, ax=data_axes, label="fit")
+        data_axes.set_xlabel("x1")
+        data_axes.set_ylabel("x2")
+    else:
+        predicted = approximation.predict(x)
+        data_axes.plot(y, predicted, ".", ms=3)
+        data_axes.set_xlabel("data")
+        data_axes.set_ylabel("fit")
+    data_axes.set_title(f"{approximation.genome}: {approximation.describe()}", fontsize=9)
+
+    generations = np.arange(approximation.best_history.size)
+    history_axes.semilogy(generations, approximation.best_history, label="best fitness")
+    history_axes.semilogy(generations, approximation.mean_history, label="mean fitness")
+    history_axes.set_xlabel("generation")
+    history_axes.set_ylabel("fitness (MSE)")
+    distance_axes = history_axes.twinx()
+    distance_axes.plot(generations, approximation.distance_history, "k:", label="average distance")
+    distance_axes.set_ylabel("average distance between individuals (bits)")
+    lines = history_axes.get_lines() + distance_axes.get_lines()
+    history_axes.legend(lines, [line.get_label() for line in lines], fontsize=8)
+    history_axes.set_title(
+        f"GA: best fitness {approximation.fitness:.3g} after {approximation.generations} "
+        "generations", fontsize=9,
+    )
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path)
+    return path
