@@ -103,11 +103,15 @@ def _fit(args) -> int:
 
     import jax
 
-    jax.config.update("jax_enable_x64", True)
     from mgap_jax import approximation
 
     x, y = approximation.read_data(args.data)
-    result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene)
+    previous = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)  # the fit is in float64
+    try:
+        result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene)
+    finally:
+        jax.config.update("jax_enable_x64", previous)
     if args.json:
         out = result.as_dict()
         print(json.dumps({k: out[k] for k in ("genome", "family", "size", "fitness",

@@ -255,7 +255,7 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnP
     values = learned_here[:n_actions]
     explore = u < epsilon
     random_action = uniform_index(u / jnp.where(explore, epsilon, 1.0), n_actions)
-    action = jnp.where(explore, random_action, jnp.argmax(values))
+    action = jnp.where(explore, random_action, jnp.argmax(values).astype(jnp.int32))
     axis = action // 2
     direction = 2 * (action % 2) - 1
     stride = _select(tables.strides, axis)
@@ -275,7 +275,7 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnP
     column = jnp.arange(carry.rows.shape[1])
     increment = jnp.where(column == action, delta, 0.0) + jnp.where(column == n_actions, 1.0, 0.0)
     new_here = learned_here + increment.astype(carry.rows.dtype)
-    rows = jax.lax.dynamic_update_slice(carry.rows, new_here[None], (position, 0))
+    rows = jax.lax.dynamic_update_slice(carry.rows, new_here[None], (position, jnp.int32(0)))
 
     found = jnp.int32(-1)
     if spec.reward == "thermal":
