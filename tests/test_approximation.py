@@ -49,3 +49,20 @@ def test_bad_data_files_are_one_line_errors(tmp_path, capsys):
     assert "at least two columns" in capsys.readouterr().err
     assert cli.main(["fit", str(tmp_path / "missing.csv")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("case", ["quadratic", "rosenbrock"])
+def test_with_noise_the_best_fitness_is_the_noise_variance(case, x64):
+    # Ch. IV.C with N(0, 0.001) noise: no family can fit the noise, so the best mean squared
+    # error lies near its variance, 1e-6 (the range: 0.5e-6 to 2e-6).
+    rng = np.random.default_rng(7)
+    if case == "quadratic":
+        x = np.linspace(0.0, 10.0, 101)[:, None]
+        y = 2 * x[:, 0] ** 2 + x[:, 0] - 3
+    else:
+        a = np.linspace(-2.0, 2.0, 41)
+        x = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
+        y = (1 - x[:, 0]) ** 2 + 100 * (x[:, 1] - x[:, 0] ** 2) ** 2
+    noisy = y + rng.normal(0.0, 0.001, y.shape)
+    result = approximation.fit(x, noisy, seed=1)
+    assert 0.5e-6 <= result.fitness <= 2e-6, (result.genome, result.fitness)
