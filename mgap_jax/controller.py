@@ -101,7 +101,6 @@ class Controller:
         regions = result.regions
         dtype = dtype or (jnp.float64 if result.config.run.dtype == "float64" else jnp.float32)
         offsets = np.cumsum([0] + [r.grid.size for r in regions])[:-1]
-        position = {(r.level, r.index): i for i, r in enumerate(regions)}
         terminal = []
         for region in regions:
             covered = np.zeros(region.grid.size, bool)
@@ -109,7 +108,6 @@ class Controller:
                 if child.level == region.level + 1 and child.parent == region.index:
                     covered |= child.grid.contains(region.grid.vertices())
             terminal.append(region.goal & ~covered)
-        del position
         first = regions[0]
         starts = np.flatnonzero(~terminal[0])
         problem = result.problem

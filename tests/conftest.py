@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 import pytest
 
@@ -32,3 +33,12 @@ class BowlProblem(GridProblem):
 @pytest.fixture
 def bowl():
     return BowlProblem()
+
+
+@pytest.fixture
+def x64():
+    """64-bit JAX for one test, restored afterwards."""
+    previous = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    yield
+    jax.config.update("jax_enable_x64", previous)

@@ -2,19 +2,10 @@
 
 import json
 
-import jax
 import numpy as np
 import pytest
 
 from mgap_jax import approximation, cli
-
-
-@pytest.fixture
-def x64():
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", previous)
 
 
 def test_the_quadratic_illustration_is_fitted_to_round_off(x64):

@@ -7,20 +7,11 @@ import math
 import resource
 import time
 
-import jax
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
 from mgap_jax import basis as B
-
-
-@pytest.fixture
-def x64():
-    old = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", old)
 
 
 def _index(family, b):

@@ -155,17 +155,12 @@ def test_saved_run_loads_back(bowl, tmp_path):
     assert dataclasses.asdict(loaded.config) == dataclasses.asdict(result.config)
 
 
-def test_float64_runs_when_64_bit_jax_is_on(bowl):
-    import jax
+def test_float64_runs_when_64_bit_jax_is_on(bowl, x64):
+    result = driver.run(_config(run={"dtype": "float64"}, aag={"enabled": False}), problem=bowl)
+    assert result.regions[0].q.dtype == np.float64
+    assert result.final_success[0] > 0
 
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
-        result = driver.run(_config(run={"dtype": "float64"}, aag={"enabled": False}),
-                            problem=bowl)
-        assert result.regions[0].q.dtype == np.float64
-        assert result.final_success[0] > 0
-    finally:
-        jax.config.update("jax_enable_x64", previous)
+
+def test_float64_without_64_bit_jax_is_refused(bowl):
     with pytest.raises(config_module.ConfigError, match="run.dtype"):
         driver.run(_config(run={"dtype": "float64"}), problem=bowl)
