@@ -45,8 +45,8 @@ Conventions
   ``size_penalty * n_parameters`` when a penalty is asked for.
 * ``n_parameters``: polynomial and trigonometric fits store their coefficients
   (``n_basis``); grid families store the centres (or knots) coordinates and the weights (or knot
-  values), ``n_basis * (N + 1)`` - the dissertation's "centres + weights", comparable with the
-  ``N + 1`` numbers of a state-action pair. The ``2N`` bounding-box numbers are not counted.
+  values), ``n_basis * (N + 1)`` - the dissertation's "centres + weights", which it compares
+  with the number of state-action pairs. The ``2N`` bounding-box numbers are not counted.
 """
 
 from __future__ import annotations
@@ -317,14 +317,19 @@ def _nearest_knots(u, b, kpad: int):
     b = jnp.asarray(b, jnp.int32)
     bf = (b + 1).astype(u.dtype)
 
+    rows = jnp.arange(n, dtype=jnp.int32)[:, None]
+
     def one(start):
         j = start + jnp.arange(block, dtype=jnp.int32)
-        d2 = jnp.zeros((block, n), u.dtype)
+        d2 = jnp.zeros((n, block), u.dtype)
         for a in range(ndim):
             digit = (j // kpad**a) % kpad
-            diff = u[None, :, a] - (digit.astype(u.dtype) / bf)[:, None]
+            diff = u[:, a, None] - (digit.astype(u.dtype) / bf)[None, :]
             d2 = d2 + diff * diff
-        return jnp.argmin(d2, axis=1)
+        # first index of the minimum; two plain reductions over the leading axis are several
+        # times faster on CPU than one argmin
+        closest = jnp.min(d2, axis=0)
+        return jnp.min(jnp.where(d2 == closest[None, :], rows, n), axis=0)
 
     starts = jnp.arange(n_blocks, dtype=jnp.int32) * block
     return jax.lax.map(one, starts).reshape(-1)[:n_knots]
@@ -362,6 +367,70 @@ def _svd_project(phi, ys, m_true):
     coef = (u.T @ ys.T) * keep[:, None]  # (k, D)
     resid = ys - (u @ coef).T
     return resid, (u, s, vt, keep)
+
+
+def _lsq_mse(phi, ys, m_true):
+    """Mean squared least-squares residuals of the rows of ``ys`` (D, n) on the columns of
+    ``phi`` (n, m), without forming Q or the coefficients: the triangular factor of
+    ``[phi | ys.T]`` holds ``Q1^T ys`` in its top right block and the residuals orthogonal to
+    ``phi``'s columns in its bottom right block. The SVD of the top left block applies numpy's
+    cut-off (see :func:`_svd_project`); the parts of ``Q1^T ys`` along dropped singular vectors
+    are added back to the residual. Every term is a sum of squares, so residuals near round-off
+    are computed to round-off."""
+    n, m = phi.shape
+    eps = jnp.finfo(phi.dtype).eps
+    if n < m:
+        # phi = R^T Q^T: phi's left singular vectors and values are those of R^T (n, n)
+        r = jnp.linalg.qr(phi.T, mode="r")
+        u, s, _ = jnp.linalg.svd(r.T)
+        tol = eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
+        coef = (u.T @ ys.T) * (s > tol)[:, None]
+        resid = ys - (u @ coef).T
+        return jnp.mean(resid * resid, axis=1)
+    r = jnp.linalg.qr(jnp.concatenate([phi, ys.T], axis=1), mode="r")
+    r11, r12, r22 = r[:m, :m], r[:m, m:], r[m:, m:]
+    u, s, _ = jnp.linalg.svd(r11)
+    tol = eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
+    c = u.T @ r12  # (m, D)
+    dropped = jnp.sum(jnp.where((s > tol)[:, None], 0.0, c * c), axis=0)
+    return (jnp.sum(r22 * r22, axis=0) + dropped) / n
+
+
+def _nested_lsq_mse(phi, ys, widths):
+    """:func:`_lsq_mse` on the leading ``m`` columns of ``phi`` (n, M) for every ``m`` in
+    ``widths`` (each <= n), from one QR of ``[phi | ys.T]``.
+
+    QR without pivoting nests: the triangular factor of the first ``m`` columns is the leading
+    ``m x m`` block of the full one, and the residual orthogonal to them is the rest of the
+    top right block plus the bottom right block. Each ``m`` then needs only the SVD of its
+    ``m x m`` block (numpy's cut-off, as in :func:`_lsq_mse`). Returns (len(widths), D)."""
+    n, full = phi.shape
+    r = jnp.linalg.qr(jnp.concatenate([phi, ys.T], axis=1), mode="r")
+    r12, r22 = r[:full, full:], r[full:, full:]
+    eps = jnp.finfo(phi.dtype).eps
+    rest = jnp.sum(r22 * r22, axis=0)
+    sizes = dict(enumerate(widths))
+    out = []
+    # one lax.map per group of similar sizes (few compiled SVDs); a block is padded with zeros
+    # to the group's largest size, which adds zero singular values whose vectors meet only the
+    # zeroed rows of the top right block
+    for group in _groups(list(sizes), sizes, n, cheap=False, ratio=4.0):
+        top = sizes[group[-1]]
+        rows = jnp.arange(top)
+
+        def one(m, top=top, rows=rows):
+            inside = rows < m
+            block = jnp.where(inside[:, None] & inside[None, :], r[:top, :top], 0.0)
+            u, s, _ = jnp.linalg.svd(block)
+            tol = eps * jnp.maximum(n, m).astype(phi.dtype) * s[0]
+            c = u.T @ jnp.where(inside[:, None], r12[:top], 0.0)
+            dropped = jnp.sum(jnp.where((s > tol)[:, None], 0.0, c * c), axis=0)
+            below = jnp.arange(full) >= m
+            tail = jnp.sum(jnp.where(below[:, None], r12 * r12, 0.0), axis=0)
+            return (rest + tail + dropped) / n
+
+        out.append(jax.lax.map(one, jnp.asarray([sizes[i] for i in group], jnp.int32)))
+    return jnp.concatenate(out, axis=0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -427,14 +496,14 @@ def _feasible(family, b, n, ndim, max_gene, max_basis, allow_underdetermined) ->
     return True
 
 
-def _groups(bs, widths, n):
+def _groups(bs, widths, n, cheap=True, ratio=_GROUP_RATIO):
     """Split the (sorted) sizes into runs whose widths lie within _GROUP_RATIO; when even the
-    widest matrix is cheap, keep one group (one lax.map) to save compile time."""
-    if not bs or n * widths[max(bs)] ** 2 <= _CHEAP_FLOPS:
+    widest matrix is cheap (and ``cheap``), keep one group (one lax.map) to save compile time."""
+    if not bs or (cheap and n * widths[max(bs)] ** 2 <= _CHEAP_FLOPS):
         return [list(bs)] if bs else []
     groups, current = [], []
     for b in bs:
-        if current and widths[b] > _GROUP_RATIO * widths[current[0]]:
+        if current and widths[b] > ratio * widths[current[0]]:
             groups.append(current)
             current = []
         current.append(b)
@@ -480,6 +549,23 @@ def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined):
             if _feasible(family, b, n, ndim, max_gene, max_basis, allow_underdetermined)
         ]
         widths = {b: n_basis(family * N_SIZES + b, ndim) for b in bs}
+        if bs and family in (POLYNOMIAL, TRIGONOMETRIC):
+            # columns are ordered by degree (order), so every size's basis is a prefix of the
+            # largest one's: build the columns once per family
+            if family == POLYNOMIAL:
+                multi = _multi_indices(ndim, max(bs))
+                family_cols = _legendre_columns(t, max(bs), multi)
+                family_tags = multi.sum(axis=1)
+            else:
+                codes, family_tags = _trig_codes(ndim, max(bs))
+                family_cols = _trig_columns(t, max(bs), codes)
+            nested = [b for b in bs if widths[b] <= n]
+            if nested:
+                width = widths[max(nested)]
+                mse = _nested_lsq_mse(family_cols[:, :width], ys, [widths[b] for b in nested])
+                b_arr = jnp.asarray(nested, jnp.int32)
+                out = out.at[:, family * N_SIZES + b_arr].set(mse.T)
+            bs = [b for b in bs if widths[b] > n]  # the underdetermined ones, if any
         for group in _groups(bs, widths, n):
             top = max(group)
             width = widths[top]
@@ -487,28 +573,20 @@ def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined):
             m_arr = jnp.asarray([widths[b] for b in group], jnp.int32)
 
             if family in (POLYNOMIAL, TRIGONOMETRIC):
-                if family == POLYNOMIAL:
-                    multi = _multi_indices(ndim, top)
-                    full = _legendre_columns(t, top, multi)
-                    tags = jnp.asarray(multi.sum(axis=1))
-                else:
-                    codes, orders = _trig_codes(ndim, top)
-                    full = _trig_columns(t, top, codes)
-                    tags = jnp.asarray(orders)
+                full = family_cols[:, :width]
+                tags = jnp.asarray(family_tags[:width])
 
                 def body(args, full=full, tags=tags):
                     b, m = args
                     phi = jnp.where(tags[None, :] <= b, full, 0.0)
-                    resid, _ = _svd_project(phi, ys, m)
-                    return jnp.mean(resid * resid, axis=1)
+                    return _lsq_mse(phi, ys, m)
 
             elif family in _RBF_FAMILIES:
 
                 def body(args, family=family, width=width):
                     b, m = args
                     phi = _rbf_columns(family, u, scale, b, width)
-                    resid, _ = _svd_project(phi, ys, m)
-                    return jnp.mean(resid * resid, axis=1)
+                    return _lsq_mse(phi, ys, m)
 
             else:
                 kpad = top + 2
@@ -619,28 +697,44 @@ def _design(index: int, box: _Box, x):
 
 @jax.jit
 def _predict(fit: Fit, points):
+    """Values at ``points`` (n, N): (n,) for one fit, (D, n) for a fit of several data sets."""
     family, b = divmod(fit.index, N_SIZES)
     box = _Box(fit.lo, fit.hi)
+    coef = fit.coef.reshape(-1, fit.coef.shape[-1])
     if family in _INTERP_FAMILIES:
-        return _interp_predict(fit.coef[None, :], box.u(points), b, b + 2, family == SPLINE_INTERP)[
-            0
-        ]
-    return _design(fit.index, box, points) @ fit.coef
+        out = _interp_predict(coef, box.u(points), b, b + 2, family == SPLINE_INTERP)
+    else:
+        out = coef @ _design(fit.index, box, points).T
+    return out.reshape(fit.coef.shape[:-1] + (points.shape[0],))
 
 
 @functools.partial(jax.jit, static_argnames=("index",))
-def _fit_impl(x, y, index: int):
+def _fit_many_impl(x, ys, index: int):
+    """Fit genome ``index`` to every row of ``ys`` (D, n): box, coefficients (D, m), MSE (D,)
+    and the fitted values at the data points (D, n), with one decomposition for all rows."""
     family, b = divmod(index, N_SIZES)
     box = _box_of(x)
     if family in _INTERP_FAMILIES:
-        values = y[_nearest_knots(box.u(x), b, b + 2)]
-        pred = _interp_predict(values[None, :], box.u(x), b, b + 2, family == SPLINE_INTERP)[0]
-        return box.lo, box.hi, values, jnp.mean((y - pred) ** 2)
+        u = box.u(x)
+        values = ys[:, _nearest_knots(u, b, b + 2)]
+        pred = _interp_predict(values, u, b, b + 2, family == SPLINE_INTERP)
+        return box.lo, box.hi, values, jnp.mean((ys - pred) ** 2, axis=1), pred
     phi = _design(index, box, x)
-    resid, (u, s, vt, keep) = _svd_project(phi, y[None, :], phi.shape[1])
+    resid, (u, s, vt, keep) = _svd_project(phi, ys, phi.shape[1])
     inv_s = jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)
-    coef = vt.T @ (inv_s * (u.T @ y))
-    return box.lo, box.hi, coef, jnp.mean(resid[0] ** 2)
+    coef = (vt.T @ (inv_s[:, None] * (u.T @ ys.T))).T
+    return box.lo, box.hi, coef, jnp.mean(resid * resid, axis=1), ys - resid
+
+
+def fit_many(x, ys, index) -> tuple[Fit, jax.Array]:
+    """Fit genome ``index`` to several data sets ``ys`` (D, n) on the same points x (n, N).
+
+    Returns a :class:`Fit` whose ``coef`` and ``mse`` have a leading axis ``D`` (its
+    ``predict`` returns ``(D, n_points)``) and the fitted values at the data points (D, n)."""
+    _check_index(index)
+    x, ys = _prepare(x, ys, multi=True)
+    lo, hi, coef, mse, pred = _fit_many_impl(x, ys, int(index))
+    return Fit(lo=lo, hi=hi, coef=coef, mse=mse, index=int(index)), pred
 
 
 def fit(x, y, index) -> Fit:
@@ -649,5 +743,5 @@ def fit(x, y, index) -> Fit:
     if np.ndim(y) != 1:
         raise ValueError(f"y must have shape (n,), got shape {np.shape(y)}")
     x, ys = _prepare(x, np.asarray(y)[None, :], multi=True)
-    lo, hi, coef, mse = _fit_impl(x, ys[0], int(index))
-    return Fit(lo=lo, hi=hi, coef=coef, mse=mse, index=int(index))
+    lo, hi, coef, mse, _ = _fit_many_impl(x, ys, int(index))
+    return Fit(lo=lo, hi=hi, coef=coef[0], mse=mse[0], index=int(index))

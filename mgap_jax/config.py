@@ -188,6 +188,39 @@ class PCConfig:
 
 
 @dataclass(frozen=True)
+class GAConfig:
+    """Function approximation of every action table by the GA (SPEC 4); off by default.
+
+    When on, every pause fits each action table of each run from all vertices learned so far,
+    PC compares and rolls out the approximated greedy policy (Eq. 5.2), and the final controller
+    uses each level's approximation inside that level's regions (``controller =
+    "approximation"``) or the tables (``"table"``)."""
+
+    enabled: bool = False
+    max_gene: int = field(
+        default=15, metadata=check(lambda v: 0 <= v <= 15, "an integer in 0..15 (the size gene)")
+    )
+    max_basis: int = field(
+        default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: no cap)")
+    )
+    allow_underdetermined: bool = True
+    size_penalty: float = field(
+        default=0.0, metadata=check(lambda v: v >= 0, "a number >= 0 (added per parameter)")
+    )
+    controller: str = field(
+        default="approximation",
+        metadata=check(lambda v: v in ("approximation", "table"), '"approximation" or "table"'),
+    )
+    population: int = field(default=40, metadata=check(lambda v: v >= 4, "an integer >= 4"))
+    max_generations: int = field(
+        default=100, metadata=check(lambda v: v >= 1, "a positive integer")
+    )
+    stall_generations: int = field(
+        default=50, metadata=check(lambda v: v >= 1, "a positive integer")
+    )
+
+
+@dataclass(frozen=True)
 class BudgetConfig:
     """Episode budget per level and per ROI (5000 in the dissertation)."""
 
@@ -217,6 +250,7 @@ class Config:
     learning: LearningConfig = LearningConfig()
     aag: AAGConfig = AAGConfig()
     pc: PCConfig = PCConfig()
+    ga: GAConfig = GAConfig()
     budget: BudgetConfig = BudgetConfig()
     run: RunConfig = RunConfig()
     name: str = ""
@@ -229,6 +263,8 @@ class Config:
             out.append("PC")
         if self.aag.enabled:
             out.append("AAG")
+        if self.ga.enabled:
+            out.append("GA")
         return out
 
     def replace(self, **sections) -> Config:
@@ -246,6 +282,7 @@ _SECTIONS = {
     "learning": LearningConfig,
     "aag": AAGConfig,
     "pc": PCConfig,
+    "ga": GAConfig,
     "budget": BudgetConfig,
     "run": RunConfig,
 }

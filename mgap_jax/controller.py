@@ -97,8 +97,15 @@ class Controller:
         self.max_steps = max_steps
 
     @classmethod
-    def from_result(cls, result, dtype=None) -> Controller:
+    def from_result(cls, result, dtype=None, source: str = "table") -> Controller:
+        """The controller of a finished run. ``source``: ``"table"`` acts on the learned
+        action values, ``"approximation"`` on the GA's approximation of each level inside that
+        level's regions (runs with the GA on)."""
         regions = result.regions
+        if source not in ("table", "approximation"):
+            raise ValueError(f'source: expected "table" or "approximation", got {source!r}')
+        if source == "approximation" and any(r.q_approx is None for r in regions):
+            raise ValueError("source: this run has no GA approximations (ga.enabled was off)")
         dtype = dtype or (jnp.float64 if result.config.run.dtype == "float64" else jnp.float32)
         offsets = np.cumsum([0] + [r.grid.size for r in regions])[:-1]
         terminal = []
@@ -124,7 +131,8 @@ class Controller:
             starts=jnp.asarray(starts, jnp.int32),
             start_points=jnp.asarray(first.grid.coordinates(starts), dtype),
         )
-        q = jnp.asarray(np.concatenate([r.q for r in regions], axis=1), dtype)
+        values = [r.q_approx if source == "approximation" else r.q for r in regions]
+        q = jnp.asarray(np.concatenate(values, axis=1), dtype)
         levels = {}
         for r in regions:
             levels[r.level] = max(levels.get(r.level, 0), r.max_steps)

@@ -11,7 +11,9 @@ level is done its pseudo-goals are clustered into Regions Of Interest, each refi
 
 Components: ``pc.enabled`` switches the stopping rule (without it every region learns its whole
 budget, and the pauses only record the success curve); ``aag.enabled`` switches refinement (without
-it there is one level). A GA (issue 3) plugs in as a :class:`PolicySource`.
+it there is one level). With ``ga.enabled`` the GA's approximations of the action tables
+(:class:`mgap_jax.ga_policy.GAPolicy`) are the pause's :class:`PolicySource`; any other source
+can be plugged in the same way.
 """
 
 from __future__ import annotations
@@ -227,9 +229,12 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
         state = ql.learn_batch(spec, tables, params, state, keys, jnp.asarray(target, jnp.int32))
         q_for_policy = state.q
         if policy_source is not None:
+            extra = {}
+            if hasattr(policy_source, "level_finished"):  # the GA's source takes more
+                extra = {"active": active.any(axis=1), "goals": [r.goal for r in regions]}
             q_for_policy = jnp.asarray(
                 policy_source(level, [r.grid for r in regions], np.asarray(state.q),
-                              np.asarray(state.visits), keys),
+                              np.asarray(state.visits), keys, **extra),
                 dtype,
             )
         evaluation = pc.evaluate_batch(
@@ -269,6 +274,9 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
 
     q = np.asarray(state.q)
     visits = np.asarray(state.visits)
+    approximation = None
+    if policy_source is not None and hasattr(policy_source, "level_finished"):
+        approximation = policy_source.level_finished(level, [r.grid for r in regions], q)
     hist_episodes = np.stack([h[0] for h in history])
     hist_success = np.stack([h[1] for h in history])
     hist_change = np.stack([h[2] for h in history])
@@ -292,6 +300,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                 history_success=hist_success[:, :, r],
                 history_policy_change=hist_change[:, :, r],
                 max_steps=_max_steps(config, region.grid),
+                q_approx=None if approximation is None else approximation.q_regions[r],
             )
         )
     return records
@@ -336,6 +345,10 @@ def run(config: Config, *, problem: GridProblem | None = None,
     gf = config.aag.gf
     n_actions = 2 * problem.ndim
 
+    if policy_source is None and config.ga.enabled:
+        from mgap_jax.ga_policy import GAPolicy
+
+        policy_source = GAPolicy(config, seeds)
     grid = Grid.make(problem.lower, problem.upper, problem.spacing)
     first = _make_region(problem, grid, None, problem.goal_range(1, gf),
                          np.zeros((n_runs, grid.size, n_actions)))
@@ -358,6 +371,7 @@ def run(config: Config, *, problem: GridProblem | None = None,
             spacing=current[0].grid.spacing,
             goal_range=problem.goal_range(level, gf),
             regions=records,
+            approximation=getattr(policy_source, "levels", {}).get(level),
         )
         levels.append(record)
         if on_level is not None:
@@ -391,9 +405,18 @@ def run(config: Config, *, problem: GridProblem | None = None,
         components=config.components,
         extra={"finest_spacing": finest, "summary": {"finest_spacing": list(finest)}},
     )
-    control = controller_module.Controller.from_result(result)
-    result.final_success = control.success(
-        _keys(seeds, 0, 0, 0, 2), n_starts=config.run.final_rollouts
-    )
+    final_keys = _keys(seeds, 0, 0, 0, 2)
+    tables = controller_module.Controller.from_result(result)
+    result.final_success = tables.success(final_keys, n_starts=config.run.final_rollouts)
+    if config.ga.enabled:
+        # the multi-resolution controller on the approximations, and on the tables for reference
+        approximated = controller_module.Controller.from_result(result, source="approximation")
+        success = approximated.success(final_keys, n_starts=config.run.final_rollouts)
+        result.extra["per_run"] = {
+            "final_success_approximation": success,
+            "final_success_tables": result.final_success.copy(),
+        }
+        if config.ga.controller == "approximation":
+            result.final_success = success
     result.wall_seconds = time.perf_counter() - started
     return result

@@ -73,8 +73,30 @@ def _totals(result: results_module.Result) -> list[str]:
         f"{summary['states_single']:,}; pairs {summary['pairs_multi']:,} vs "
         f"{summary['pairs_single']:,}",
         f"final success of the multi-resolution controller {_median_range(final, '.1f')} %",
+        *_ga_totals(runs),
         f"wall time {summary['wall_seconds']:.1f} s",
     ]
+
+
+def _ga_totals(runs: Sequence[dict]) -> list[str]:
+    """With the GA on: stored numbers against pairs, both controllers, the genomes per level."""
+    if "stored_numbers" not in runs[0]:
+        return []
+    stored = [r["stored_numbers"] for r in runs]
+    out = [
+        f"GA: stored numbers (centres + weights) {_median_range(stored, ',.0f')} vs "
+        f"{runs[0]['pairs_multi']:,} state-action pairs; final success on the approximations "
+        f"{_median_range([100 * r['final_success_approximation'] for r in runs], '.1f')} %, "
+        f"on the tables {_median_range([100 * r['final_success_tables'] for r in runs], '.1f')} %"
+    ]
+    for level in runs[0]["levels"]:
+        if "genomes" in level:
+            out.append(
+                f"GA level {level['level']} (seed {runs[0]['seed']}): genomes "
+                f"{' '.join(level['genomes'])} ({level['stored_numbers']:,} numbers vs "
+                f"{level['pairs']:,} pairs, {level['approximation_points']:,} points)"
+            )
+    return out
 
 
 def markdown(result: results_module.Result, figures: Sequence[str] = ()) -> str:

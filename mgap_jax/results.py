@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from mgap_jax import basis
 from mgap_jax import config as config_module
 from mgap_jax.grids import Grid, single_resolution_vertex_count, vertex_count
 
@@ -46,6 +47,7 @@ class RegionRecord:
       history_episodes: ``(P, B)`` episodes at each pause (``-1`` after the run stopped).
       history_success, history_policy_change: ``(P, B)`` at each pause (NaN after stopping).
       max_steps: the step limit of an episode and a rollout here.
+      q_approx: ``(B, V, 2N)`` the GA's approximated action values at the vertices (GA on).
     """
 
     level: int
@@ -63,15 +65,20 @@ class RegionRecord:
     history_success: np.ndarray
     history_policy_change: np.ndarray
     max_steps: int
+    q_approx: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
 class LevelRecord:
+    """One level: its regions and, with the GA on, the approximations it ended with
+    (:class:`mgap_jax.ga_policy.LevelFit`)."""
+
     level: int
     spacing: tuple[float, ...]
     goal_range: float
     regions: list[RegionRecord]
+    approximation: Any = None
 
 
 @dataclass
@@ -126,6 +133,7 @@ def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, An
     levels = []
     used = 0
     allowed = 0
+    stored = 0
     budget = result.config.budget.episodes
     for level in result.levels:
         rois = []
@@ -147,15 +155,26 @@ def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, An
                     **{k: v[b] if isinstance(v, list) else v for k, v in region.extra.items()},
                 }
             )
-        levels.append(
-            {
-                "level": level.level,
-                "spacing": list(level.spacing),
-                "goal_range": level.goal_range,
-                "episodes": sum(r["episodes"] for r in rois),
-                "rois": rois,
-            }
-        )
+        entry = {
+            "level": level.level,
+            "spacing": list(level.spacing),
+            "goal_range": level.goal_range,
+            "episodes": sum(r["episodes"] for r in rois),
+            "rois": rois,
+        }
+        fit = level.approximation
+        if fit is not None:
+            ndim = len(level.spacing)
+            entry["genomes"] = fit.bit_strings(b)
+            entry["genome_descriptions"] = [
+                basis.describe(int(g), ndim) for g in fit.genomes[b]
+            ]
+            entry["approximation_fitness"] = [float(v) for v in fit.fitness[b]]
+            entry["stored_numbers"] = int(fit.stored_numbers[b])
+            entry["pairs"] = int(2 * ndim * sum(r["vertices"] for r in rois))
+            entry["approximation_points"] = int(fit.data_points)
+            stored += int(fit.stored_numbers[b])
+        levels.append(entry)
     return {
         "problem": result.problem["name"],
         "components": list(result.components),
@@ -165,6 +184,9 @@ def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, An
         "episode_reduction": 1.0 - used / allowed if allowed else 0.0,
         "final_success": float(result.final_success[b]),
         **shared,
+        **({"stored_numbers": stored} if any(lv.approximation is not None
+                                             for lv in result.levels) else {}),
+        **{k: float(v[b]) for k, v in result.extra.get("per_run", {}).items()},
         "wall_seconds": result.wall_seconds,
         "levels": levels,
     }
@@ -191,6 +213,8 @@ def summary(result: Result) -> dict[str, Any]:
         out["seeds"] = list(result.seeds)
         out["runs"] = runs
         keys = ("episodes_used", "episodes_allowed", "episode_reduction", "final_success")
+        keys += tuple(k for k in ("stored_numbers", *result.extra.get("per_run", {}))
+                      if k in runs[0])
         out["median"] = {k: float(np.median([r[k] for r in runs])) for k in keys}
         out["range"] = {k: [float(min(r[k] for r in runs)), float(max(r[k] for r in runs))]
                         for k in keys}
@@ -210,6 +234,21 @@ def _arrays(result: Result) -> dict[str, np.ndarray]:
         out[f"{tag}_history_episodes"] = region.history_episodes
         out[f"{tag}_history_success"] = region.history_success
         out[f"{tag}_history_policy_change"] = region.history_policy_change
+        if region.q_approx is not None:
+            out[f"{tag}_q_approx"] = region.q_approx
+    for level in result.levels:
+        fit = level.approximation
+        if fit is None:
+            continue
+        tag = f"level{level.level}"
+        out[f"{tag}_genomes"] = fit.genomes
+        out[f"{tag}_approximation_fitness"] = fit.fitness
+        out[f"{tag}_stored_numbers"] = fit.stored_numbers
+        for b, run_fits in enumerate(fit.fits):
+            for a, one in enumerate(run_fits):
+                out[f"{tag}_run{b}_action{a}_lo"] = np.asarray(one.lo)
+                out[f"{tag}_run{b}_action{a}_hi"] = np.asarray(one.hi)
+                out[f"{tag}_run{b}_action{a}_coef"] = np.asarray(one.coef)
     return out
 
 
@@ -283,6 +322,37 @@ def save(result: Result, directory: str | Path, *, force: bool = False, figures:
     return write_atomically(Path(directory), fill, force=force)
 
 
+def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
+    tag = f"level{level_data['level']}"
+    if f"{tag}_genomes" not in arrays:
+        return None
+    from mgap_jax.ga_policy import LevelFit
+
+    genomes = arrays[f"{tag}_genomes"]
+    fitness = arrays[f"{tag}_approximation_fitness"]
+    fits = [
+        [
+            basis.Fit(
+                lo=arrays[f"{tag}_run{b}_action{a}_lo"],
+                hi=arrays[f"{tag}_run{b}_action{a}_hi"],
+                coef=arrays[f"{tag}_run{b}_action{a}_coef"],
+                mse=fitness[b, a],
+                index=int(genomes[b, a]),
+            )
+            for a in range(genomes.shape[1])
+        ]
+        for b in range(genomes.shape[0])
+    ]
+    return LevelFit(
+        genomes=genomes,
+        fitness=fitness,
+        stored_numbers=arrays[f"{tag}_stored_numbers"],
+        data_points=int(level_data.get("approximation_points", 0)),
+        q_regions=[r.q_approx for r in regions],
+        fits=fits,
+    )
+
+
 def load(directory: str | Path) -> Result:
     """Read a run directory back into a :class:`Result` (for plotting without rerunning)."""
     directory = Path(directory)
@@ -318,6 +388,7 @@ def load(directory: str | Path) -> Result:
                     history_success=arrays[f"{tag}_history_success"],
                     history_policy_change=arrays[f"{tag}_history_policy_change"],
                     max_steps=int(roi.get("max_steps", 0)),
+                    q_approx=arrays[f"{tag}_q_approx"] if f"{tag}_q_approx" in arrays else None,
                 )
             )
         levels.append(
@@ -326,6 +397,7 @@ def load(directory: str | Path) -> Result:
                 spacing=tuple(level_data["spacing"]),
                 goal_range=level_data["goal_range"],
                 regions=regions,
+                approximation=_load_fits(arrays, level_data, regions),
             )
         )
     problem = data["problem_details"]
@@ -337,5 +409,12 @@ def load(directory: str | Path) -> Result:
         final_success=arrays["final_success"],
         wall_seconds=float(data["wall_seconds"]),
         components=list(data["components"]),
-        extra={"finest_spacing": data.get("finest_spacing", problem["spacing"])},
+        extra={
+            "finest_spacing": data.get("finest_spacing", problem["spacing"]),
+            "per_run": {
+                k: np.asarray([r[k] for r in runs], np.float64)
+                for k in ("final_success_approximation", "final_success_tables")
+                if k in runs[0]
+            },
+        },
     )

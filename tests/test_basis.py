@@ -192,6 +192,41 @@ def test_fitness_table_matches_numpy_lstsq(x64):
     assert np.all(np.isinf(table.reshape(8, 16)[:, 6:]))
 
 
+def test_nested_families_on_rank_deficient_grid_data_match_numpy_lstsq(x64):
+    """Polynomial and trigonometric fits on an 11 x 11 grid (high orders alias on 11 distinct
+    values per axis, so the design matrices are rank deficient): every size that the nested
+    QR serves agrees with numpy's truncated least squares."""
+    axis = np.linspace(-1.0, 2.0, 11)
+    x = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+    y = np.exp(-x[:, 0] ** 2) * np.sin(2 * x[:, 1])
+    table = np.asarray(B.fitness_table(x, y))
+    for family in (0, 1):
+        for b in range(16):
+            if B.n_basis(_index(family, b), 2) > len(x):
+                continue
+            phi = _np_design(family, b, x)
+            ref = np.mean((y - phi @ np.linalg.lstsq(phi, y, rcond=None)[0]) ** 2)
+            np.testing.assert_allclose(table[_index(family, b)], ref, rtol=1e-6,
+                                       atol=1e-13 * np.mean(y**2), err_msg=f"{family} {b}")
+
+
+@pytest.mark.parametrize("index", [_index(0, 4), _index(1, 3), _index(3, 5), _index(6, 4)])
+def test_fit_many_equals_one_fit_per_data_set(x64, index):
+    rng = np.random.default_rng(13)
+    x = rng.uniform(0, 1, (80, 2))
+    ys = np.stack([np.sin(3 * x[:, 0] + k) * x[:, 1] for k in range(3)])
+    many, fitted = B.fit_many(x, ys, index)
+    points = rng.uniform(0, 1, (9, 2))
+    predicted = np.asarray(many.predict(points))
+    assert predicted.shape == (3, 9)
+    for d in range(3):
+        one = B.fit(x, ys[d], index)
+        np.testing.assert_allclose(np.asarray(many.coef[d]), np.asarray(one.coef), atol=1e-9)
+        np.testing.assert_allclose(predicted[d], one.predict(points), atol=1e-9)
+        np.testing.assert_allclose(np.asarray(fitted[d]), one.predict(x), atol=1e-9)
+        np.testing.assert_allclose(float(many.mse[d]), float(one.mse), rtol=1e-9)
+
+
 def test_underdetermined_fit_is_minimum_norm(x64):
     rng = np.random.default_rng(7)
     x = rng.uniform(0, 1, (12, 2))
