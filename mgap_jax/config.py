@@ -194,7 +194,8 @@ class GAConfig:
     When on, every pause fits each action table of each run from all vertices learned so far,
     PC compares and rolls out the approximated greedy policy (Eq. 5.2), and the final controller
     uses each level's approximation inside that level's regions (``controller =
-    "approximation"``) or the tables (``"table"``)."""
+    "approximation"``) or the tables (``"table"``). ``exclude_goals`` leaves the pseudo-goals
+    (terminal, never updated) out of the data."""
 
     enabled: bool = False
     max_gene: int = field(
@@ -204,6 +205,7 @@ class GAConfig:
         default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: no cap)")
     )
     allow_underdetermined: bool = True
+    exclude_goals: bool = False
     size_penalty: float = field(
         default=0.0, metadata=check(lambda v: v >= 0, "a number >= 0 (added per parameter)")
     )

@@ -3,10 +3,13 @@
 At every pause of level ``j`` each action table of each run is approximated by the GA (Ch. IV)
 from all vertices learned so far: the vertices of the current level's regions with their current
 action values, and the vertices of earlier levels with their final values, except those that a
-finer level's region covers (the finer level holds the same points with newer values) and the
-pseudo-goals (terminal: an episode ends there, so their action values are never learned, and
-their initial values would put a cliff into the data exactly where the policy matters most).
-The approximation still gives a value, and a greedy action, at every vertex. PC then
+finer level's region covers (the finer level holds the same points with newer values). With
+``ga.exclude_goals`` the pseudo-goals are left out too: an episode ends there, so their values
+are never learned (they keep their initial or carried-over values). The default keeps them, as
+the dissertation's "all vertices" does: carried over from the coarser level they shape the
+approximation's peak around the goal, and on ``thermal-2d-mgap`` leaving them out made level 3
+miss its success criterion on 4 seeds out of 4. The approximation gives a value, and a greedy
+action, at every vertex either way. PC then
 compares and rolls out the greedy policy of the approximations at the current level's vertices
 (Eq. 5.2). The points are the same at every pause of a level, so the fitness tables of all
 ``B x 2N`` tables are one compiled call per level, and each distinct chosen genome is fitted to
@@ -123,7 +126,7 @@ class GAPolicy:
         ``active (B,)``: the runs still learning (the others keep their earlier fits);
         ``goals``: per region, its pseudo-goals (left out of the data)."""
         if level != self._level or self._points is None:
-            self._start_level(level, regions, goals)
+            self._start_level(level, regions, goals if self.config.ga.exclude_goals else None)
         n_runs, n_regions, n_vertices, n_actions = q.shape
         ys = self._data(np.asarray(q, np.float64)).reshape(n_runs * n_actions, -1)
         ga = self.config.ga

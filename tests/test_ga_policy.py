@@ -63,7 +63,8 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
 
 
 def test_a_level_learns_from_earlier_levels_except_where_a_finer_region_covers(bowl):
-    source = GAPolicy(_config(), seeds=[0, 1])
+    """With ``exclude_goals`` the pseudo-goals are left out too."""
+    source = GAPolicy(_config(ga={"exclude_goals": True}), seeds=[0, 1])
     coarse = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
     fine = Grid.make((2.0, 1.0), (4.0, 3.0), (0.5, 0.5))
     rng = np.random.default_rng(1)
@@ -90,6 +91,16 @@ def test_a_level_learns_from_earlier_levels_except_where_a_finer_region_covers(b
     assert fit.data_points == learnable + int(outside.sum())
     assert fit.q_regions[0].shape == (2, fine.size, 4)  # values at every vertex, goals too
     assert [f.ndim for f in fit.fits[1]] == [2, 2, 2, 2]
+
+
+def test_by_default_the_pseudo_goals_are_data_too(bowl):
+    source = GAPolicy(_config(), seeds=[0])
+    grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
+    goal = np.zeros(grid.size, bool)
+    goal[[3, 40]] = True
+    q = np.random.default_rng(2).normal(size=(1, grid.size, 4))
+    source(1, [grid], _padded([q], 64), np.zeros((1, 1, 64)), _keys(1), goals=[goal])
+    np.testing.assert_array_equal(source._points, grid.vertices())
 
 
 def test_runs_that_stopped_keep_the_fits_of_their_last_pause(bowl):
@@ -212,3 +223,31 @@ def test_controller_from_tables_of_a_run_without_ga_refuses_approximation(bowl):
 def test_bad_ga_settings_name_the_key(section, match):
     with pytest.raises(config_module.ConfigError, match=match):
         _config(ga=section)
+
+
+def test_every_preset_loads_and_the_ga_presets_are_as_named():
+    from mgap_jax import presets
+
+    for name in presets.names():
+        config = presets.load(name)
+        driver.build_problem(config)  # the problem section validates too
+    mgap = presets.load("thermal-2d-mgap")
+    assert mgap.components == ["PC", "AAG", "GA"] and mgap.ga.max_gene == 15
+    ga3 = presets.load("thermal-3d-ga")
+    assert ga3.components == ["PC", "GA"] and ga3.ga.max_gene == 6
+    assert driver.build_problem(ga3).ndim == 3
+    assert presets.load("thermal-3d-ga-full").ga.max_gene == 15
+
+
+@pytest.mark.slow
+def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
+    from mgap_jax import presets
+
+    result = driver.run(presets.load("thermal-2d-mgap"))
+    boxes = np.array([(r.grid.lower, r.grid.upper) for r in result.regions[1:]])
+    np.testing.assert_allclose(boxes, [[(0, 500), (200, 700)], [(40, 540), (140, 640)]])
+    data = results.summary(result)
+    assert data["components"] == ["PC", "AAG", "GA"]
+    assert data["final_success"] >= 0.98
+    assert data["episodes_used"] < data["episodes_allowed"]
+    assert all(len(level["genomes"]) == 4 for level in data["levels"])
