@@ -311,7 +311,7 @@ def _make_region(problem: GridProblem, grid: Grid, parent: int | None, goal_rang
     features = problem.features(grid.vertices())
     metric = np.asarray(features["metric"])
     sink = np.asarray(features.get("sink", np.zeros(grid.size, bool)))
-    goal = problem.goal.satisfied(metric, goal_range)
+    goal = np.asarray(problem.goal_mask(features, goal_range), bool)
     return _Region(grid=grid, parent=parent, goal=goal, metric=metric, sink=sink, q0=q0)
 
 

@@ -76,6 +76,12 @@ class GridProblem(ABC):
         """The physics at ``points`` ``(n, N)``: ``metric`` ``(n,)`` and, where the reward uses it,
         ``sink`` ``(n,)`` bool (no metric gradient there)."""
 
+    def goal_mask(self, features: Mapping[str, np.ndarray], goal_range: float) -> np.ndarray:
+        """Which points are pseudo-goals at the level whose goal range is ``goal_range``, from
+        their :meth:`features`. By default the metric satisfies :attr:`goal`; a problem whose
+        goal is a conjunction of conditions on several quantities overrides this."""
+        return self.goal.satisfied(features["metric"], goal_range)
+
     def goal_range(self, level: int, gf: float) -> float:
         """``gr^level`` (levels count from 1)."""
         factor = self.goal_factor if self.goal_factor is not None else gf
