@@ -169,9 +169,32 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
+def _enable_compilation_cache() -> None:
+    """Keep compiled programs between runs of the command (JAX's persistent compilation cache)
+    in ``$MGAP_CACHE_DIR``, by default ``~/.cache/mgap-jax/xla``; an empty ``MGAP_CACHE_DIR``
+    turns it off, and a cache directory the user configured for JAX is left as it is."""
+    import os
+
+    directory = os.environ.get("MGAP_CACHE_DIR")
+    if directory == "":
+        return
+    if directory is None:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        directory = str(base / "mgap-jax" / "xla")
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return
+    jax.config.update("jax_compilation_cache_dir", directory)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from mgap_jax.config import ConfigError
+
+    if args.handler is not _list:
+        _enable_compilation_cache()
 
     try:
         return args.handler(args)

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
+
 import jax
 import numpy as np
 import pytest
 
 from mgap_jax.problem import Goal, GridProblem
+
+# The command's persistent compilation cache stays off in tests (cli.main runs in-process here
+# and would otherwise write to the user's cache); test_cli checks it separately.
+os.environ.setdefault("MGAP_CACHE_DIR", "")
 
 
 class BowlProblem(GridProblem):

@@ -97,3 +97,21 @@ def test_the_installed_command_runs_and_writes_a_run_directory(tmp_path):
     )
     assert bad.returncode == 2
     assert bad.stderr.strip().count("\n") == 0 and "Traceback" not in bad.stderr
+
+
+def test_the_command_keeps_a_persistent_compilation_cache(tmp_path, monkeypatch):
+    import jax
+
+    previous = jax.config.jax_compilation_cache_dir
+    try:
+        monkeypatch.setenv("MGAP_CACHE_DIR", "")
+        cli._enable_compilation_cache()
+        assert jax.config.jax_compilation_cache_dir == previous  # empty: off
+        monkeypatch.setenv("MGAP_CACHE_DIR", str(tmp_path / "xla"))
+        cli._enable_compilation_cache()
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
+        monkeypatch.setenv("MGAP_CACHE_DIR", str(tmp_path / "other"))
+        cli._enable_compilation_cache()  # an existing setting is left as it is
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", previous)
