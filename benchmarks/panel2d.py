@@ -1,0 +1,340 @@
+"""Airfoils per second of the batched doublet panel method (mgap_jax.envs.panel2d) against a
+baseline that solves one airfoil at a time with NumPy.
+
+Usage: ``python benchmarks/panel2d.py [--quick]``; writes ``benchmarks/results/panel2d.json``
+(atomically) and prints a short table.
+
+Workload: 160 panels; the thickness x camber grid of the morphing-airfoil problem, thickness
+10-18 % and camber 0-5 % at a spacing of 0.02 (401 x 251 = 100,651 NACA 4-digit sections), with
+the location of maximum camber 0.4 and alpha = 0 deg (the AAG case of SPEC-ENVS Sec. 6.2); the
+standard open trailing edge. ``--quick`` uses the spacings 0.2 x 0.1 (41 x 51 = 2,091).
+
+Ours: one ``panel2d.coefficients`` call over the whole grid (chunks of 1,024 airfoils through
+one compiled core), in the package's default float32, cl/cd/cm only (``with_cp=False``, as a
+level's coefficient table needs). A first call includes compilation (``first_call_seconds``);
+the rate is from the median of several further calls. ``peak_rss_mb`` is the process's peak
+resident memory after our side has run and before the baseline starts.
+
+Baseline: the same method for one airfoil at a time in NumPy float64 (the section's nodes, the
+influence matrix by NumPy broadcasting, ``numpy.linalg.solve``, the differences, Cp and the
+force sums), on a random subset of the grid. Two variants are timed:
+
+* ``single_atan2``, the same arithmetic as ours (one ``arctan2`` per influence coefficient);
+  the headline ``baseline_airfoils_per_second`` and ``ratio`` use it (the faster variant);
+* ``program8``, a plain transcription of Katz & Plotkin's Program 8 (each collocation point
+  rotated into each panel's coordinates, two ``arctan2`` per coefficient).
+
+``max_abs_cl_difference`` compares our float32 grid with the float64 baseline on the subset.
+The systems have condition numbers of about 500-600 and the lift sits in the direction of the
+smallest singular value, so float32 cannot promise 1e-5 for every section; the JSON also has
+the comparison of our float64 path (``jax_enable_x64``) with the baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mgap_jax.envs import naca, panel2d  # noqa: E402
+from qlearning_throughput import machine, write_atomically  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "panel2d.json"
+N_PANELS = 160
+LOCATION = 0.4
+ALPHA_DEG = 0.0
+CHUNK = 1024
+NOTES = (
+    "CPU only (no accelerator was lent to this task). Both sides are bound by the O(n^3) LU "
+    "factorisation of a 160 x 160 matrix per airfoil, done by LAPACK on both: our batched "
+    "float32 sgetrf takes about 150 us per airfoil on this machine, about 40 % of our time, "
+    "while the NumPy baseline's float64 dgesv takes about 300-400 us of its ~1.1 ms. Batching "
+    "and compilation remove the per-airfoil Python/NumPy overhead and speed up the matrix "
+    "build (one arctan2 as a float32 polynomial) but cannot make the factorisation itself "
+    "faster, so the ratio stays near 3 here, below the 10x target. The machine has 2 cores "
+    "shared with other work (see load_average), so rates vary by 10-20 % between runs. "
+    "float32: the right-hand side is measured from the trailing edge (the systems' smallest "
+    "singular vector, the circulation, lives on the trailing-edge equations), which keeps cl "
+    "within 1e-5 of the float64 baseline."
+)
+TARGETS = dict(airfoils_per_second=2000.0, ratio=10.0, max_abs_cl_difference=1e-5,
+               peak_rss_mb=2048.0)
+
+
+# --------------------------------------------------------------------------- the NumPy baseline
+
+
+def nodes_numpy(thickness: float, camber: float, location: float, n_panels: int) -> np.ndarray:
+    """NACA 4-digit nodes (open trailing edge), clockwise from the lower trailing edge."""
+    h = n_panels // 2
+    x = 0.5 * (1.0 - np.cos(np.pi * np.arange(h + 1) / h))
+    tau, mm, p = thickness / 100.0, camber / 100.0, location
+    yt = 5 * tau * (0.2969 * np.sqrt(x) - 0.1260 * x - 0.3516 * x**2 + 0.2843 * x**3
+                    - 0.1015 * x**4)
+    if mm == 0.0:
+        yc = slope = np.zeros_like(x)
+    else:
+        fore = x <= p
+        yc = np.where(fore, mm / p**2 * (2 * p * x - x**2),
+                      mm / (1 - p) ** 2 * ((1 - 2 * p) + 2 * p * x - x**2))
+        slope = np.where(fore, 2 * mm / p**2 * (p - x), 2 * mm / (1 - p) ** 2 * (p - x))
+    th = np.arctan(slope)
+    upper = np.stack([x - yt * np.sin(th), yc + yt * np.cos(th)], -1)
+    lower = np.stack([x + yt * np.sin(th), yc - yt * np.cos(th)], -1)
+    return np.concatenate([lower[::-1], upper[1:]])
+
+
+def _angle(px, pz, ax, az, bx, bz):
+    """Angle from (p - a) to (p - b), one arctan2."""
+    x1, z1, x2, z2 = px - ax, pz - az, px - bx, pz - bz
+    return np.arctan2(x1 * z2 - z1 * x2, x1 * x2 + z1 * z2)
+
+
+def influence_single_atan2(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    x, z = nodes[:, 0], nodes[:, 1]
+    xm, zm = 0.5 * (x[:-1] + x[1:]), 0.5 * (z[:-1] + z[1:])
+    a = -_angle(xm[:, None], zm[:, None], x[None, :-1], z[None, :-1], x[None, 1:],
+                z[None, 1:]) / (2 * np.pi)
+    np.fill_diagonal(a, 0.5)
+    return a, xm, zm
+
+
+def influence_program8(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    x, z = nodes[:, 0], nodes[:, 1]
+    xm, zm = 0.5 * (x[:-1] + x[1:]), 0.5 * (z[:-1] + z[1:])
+    dx, dz = np.diff(x), np.diff(z)
+    th = np.arctan2(dz, dx)
+    c, s = np.cos(th)[None, :], np.sin(th)[None, :]
+    xt, zt = xm[:, None] - x[None, :-1], zm[:, None] - z[None, :-1]
+    xl = xt * c + zt * s  # collocation points in the panel coordinates
+    zl = -xt * s + zt * c
+    x2 = (dx * np.cos(th) + dz * np.sin(th))[None, :]  # panel lengths
+    a = -(np.arctan2(zl, xl - x2) - np.arctan2(zl, xl)) / (2 * np.pi)
+    np.fill_diagonal(a, 0.5)
+    return a, xm, zm
+
+
+def solve_numpy(nodes: np.ndarray, alpha_deg: float, influence) -> dict[str, float]:
+    """One airfoil, float64: the module's method written out in NumPy."""
+    a, xm, zm = influence(nodes)
+    x, z = nodes[:, 0], nodes[:, 1]
+    xte, zte = 0.5 * (x[0] + x[-1]), 0.5 * (z[0] + z[-1])
+    # semi-infinite wake along +x: Program 8's -(1/2 pi) (-atan(z_w / x_w)), written with
+    # arctan2 because a cambered open edge puts the upper edge panel's midpoint a little
+    # downstream of the edge's middle, where atan(z_w / x_w) jumps by pi; the open edge's gap
+    # halves carry the neighbouring strengths; Kutta: mu_w = mu_last - mu_first
+    aw = -np.arctan2(zm - zte, xte - xm) / (2 * np.pi)
+    gap_upper = -_angle(xm, zm, x[-1], z[-1], xte, zte) / (2 * np.pi)
+    gap_lower = -_angle(xm, zm, xte, zte, x[0], z[0]) / (2 * np.pi)
+    a[:, 0] += gap_lower - aw
+    a[:, -1] += gap_upper + aw
+    al = math.radians(alpha_deg)
+    mu = np.linalg.solve(a, -(xm * math.cos(al) + zm * math.sin(al)))
+    dx, dz = np.diff(x), np.diff(z)
+    length = np.hypot(dx, dz)
+    h = 0.5 * (length[:-1] + length[1:])
+    g = np.diff(mu) / h
+    q = np.concatenate([g[:1], (h[1:] * g[:-1] + h[:-1] * g[1:]) / (h[:-1] + h[1:]), g[-1:]])
+    cp = 1.0 - q**2
+    cn, ca = -np.sum(cp * dx), np.sum(cp * dz)
+    cm_le = np.sum(cp * (xm * dx + zm * dz))
+    return dict(cl=cn * math.cos(al) - ca * math.sin(al), cd=cn * math.sin(al) + ca * math.cos(al),
+                cm_le=cm_le, cm_c4=cm_le + 0.25 * cn)
+
+
+def time_baseline(sections: np.ndarray, influence, repetitions: int) -> dict:
+    """Time ``solve_numpy`` over the sections (one pass per repetition); results of the last."""
+    seconds, results = [], []
+    for _ in range(repetitions):
+        results = []
+        began = time.perf_counter()
+        for t, m in sections:
+            results.append(solve_numpy(nodes_numpy(t, m, LOCATION, N_PANELS), ALPHA_DEG,
+                                       influence))
+        seconds.append(time.perf_counter() - began)
+    median = statistics.median(seconds)
+    return dict(seconds_all=seconds, seconds=median, airfoils=len(sections),
+                airfoils_per_second=len(sections) / median,
+                results={k: np.array([r[k] for r in results]) for k in results[0]})
+
+
+# --------------------------------------------------------------------------- ours
+
+
+def ours(thickness: np.ndarray, camber: np.ndarray) -> panel2d.Coefficients:
+    dtype = thickness.dtype.type
+    out = panel2d.coefficients(thickness, camber, dtype(LOCATION), dtype(ALPHA_DEG), N_PANELS,
+                               chunk=CHUNK, with_cp=False)
+    jax.block_until_ready(out)
+    return out
+
+
+def time_ours(thickness: np.ndarray, camber: np.ndarray, repetitions: int) -> dict:
+    began = time.perf_counter()
+    out = ours(thickness, camber)
+    first = time.perf_counter() - began
+    seconds = []
+    for _ in range(repetitions):
+        began = time.perf_counter()
+        out = ours(thickness, camber)
+        seconds.append(time.perf_counter() - began)
+    count = int(np.asarray(out.cl).size)
+    median = statistics.median(seconds)
+    return dict(first_call_seconds=first, seconds_all=seconds, seconds=median, airfoils=count,
+                airfoils_per_second=count / median, result=out)
+
+
+def differences(ours_values: dict, baseline: dict) -> dict:
+    return {f"max_abs_{k}_difference": float(np.max(np.abs(
+        np.asarray(ours_values[k], np.float64) - baseline[k]))) for k in baseline}
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="a 41 x 51 grid, fewer repetitions (under a minute)")
+    parser.add_argument("--repetitions", type=int, default=None)
+    parser.add_argument("--subset", type=int, default=None,
+                        help="sections in the baseline's random subset (default 300, quick 50)")
+    parser.add_argument("--output", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    repetitions = args.repetitions or (2 if args.quick else 3)
+    subset_size = args.subset or (50 if args.quick else 300)
+    if repetitions < 1 or subset_size < 1:
+        parser.error("--repetitions and --subset must be positive")
+    began = time.perf_counter()
+    load_before = os.getloadavg()
+    if jax.config.jax_enable_x64:
+        parser.error("run with JAX's default float32 configuration (jax_enable_x64 off)")
+
+    step_t, step_m = (0.2, 0.1) if args.quick else (0.02, 0.02)
+    thickness = np.linspace(10.0, 18.0, int(round(8.0 / step_t)) + 1)
+    camber = np.linspace(0.0, 5.0, int(round(5.0 / step_m)) + 1)
+    t32 = thickness.astype(np.float32)[:, None]
+    m32 = camber.astype(np.float32)[None, :]
+    naca.validate(t32, m32, LOCATION, N_PANELS)
+
+    # ours, float32
+    mine = time_ours(t32, m32, repetitions)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    grid = mine.pop("result")
+    print(f"ours: {mine['airfoils']} airfoils, median {mine['seconds']:.2f} s "
+          f"(first call {mine['first_call_seconds']:.2f} s), "
+          f"{mine['airfoils_per_second']:.0f} airfoils/s", file=sys.stderr)
+
+    # baseline on a random subset
+    rng = np.random.default_rng(0)
+    flat = rng.choice(thickness.size * camber.size, size=min(subset_size,
+                      thickness.size * camber.size), replace=False)
+    it, im = np.unravel_index(flat, (thickness.size, camber.size))
+    sections = np.stack([thickness[it], camber[im]], -1)
+    base = time_baseline(sections, influence_single_atan2, repetitions)
+    base8 = time_baseline(sections, influence_program8, repetitions)
+    print(f"baseline: {base['airfoils_per_second']:.0f} airfoils/s (single atan2), "
+          f"{base8['airfoils_per_second']:.0f} (Program 8 form)", file=sys.stderr)
+    reference = base.pop("results")
+    reference8 = base8.pop("results")
+    on_subset = {k: np.asarray(getattr(grid, k))[it, im] for k in reference}
+    diff32 = differences(on_subset, reference)
+    variants_agree = float(np.max(np.abs(reference["cl"] - reference8["cl"])))
+
+    # our float64 path on the same subset (and its rate on it, compilation excluded)
+    jax.config.update("jax_enable_x64", True)
+    try:
+        t64, m64 = sections[:, 0], sections[:, 1]
+        out64 = panel2d.coefficients(t64, m64, np.float64(LOCATION), np.float64(ALPHA_DEG),
+                                     N_PANELS, chunk=CHUNK, with_cp=False)
+        jax.block_until_ready(out64)
+        start = time.perf_counter()
+        out64 = panel2d.coefficients(t64, m64, np.float64(LOCATION), np.float64(ALPHA_DEG),
+                                     N_PANELS, chunk=CHUNK, with_cp=False)
+        jax.block_until_ready(out64)
+        seconds64 = time.perf_counter() - start
+        assert out64.cl.dtype == jnp.float64
+        diff64 = differences({k: getattr(out64, k) for k in reference}, reference)
+    finally:
+        jax.config.update("jax_enable_x64", False)
+
+    rate, base_rate = mine["airfoils_per_second"], base["airfoils_per_second"]
+    max_cl = diff32["max_abs_cl_difference"]
+    cl_errors = np.abs(on_subset["cl"].astype(np.float64) - reference["cl"])
+    result = dict(
+        airfoils_per_second=rate,
+        baseline_airfoils_per_second=base_rate,
+        ratio=rate / base_rate,
+        peak_rss_mb=rss,
+        max_abs_cl_difference=max_cl,
+        targets=TARGETS,
+        targets_met=dict(
+            airfoils_per_second=rate >= TARGETS["airfoils_per_second"],
+            ratio=rate / base_rate >= TARGETS["ratio"],
+            max_abs_cl_difference=max_cl <= TARGETS["max_abs_cl_difference"],
+            max_abs_cl_difference_float64=diff64["max_abs_cl_difference"]
+            <= TARGETS["max_abs_cl_difference"],
+            peak_rss_mb=rss <= TARGETS["peak_rss_mb"],
+        ),
+        ratio_vs_program8_baseline=rate / base8["airfoils_per_second"],
+        notes=NOTES,
+        ours=dict(mine, dtype="float32", with_cp=False, chunk=CHUNK,
+                  note="one panel2d.coefficients call over the grid, compilation excluded "
+                       "(first_call_seconds includes it); median of the repetitions"),
+        baseline=dict(base, variant="single_atan2", dtype="float64",
+                      note="NumPy, one airfoil at a time: nodes, influence by broadcasting "
+                           "(one arctan2 per coefficient, as ours), numpy.linalg.solve, "
+                           "differences, forces; one pass over the subset per repetition"),
+        baseline_program8=dict(base8, variant="program8", dtype="float64",
+                               note="as baseline, the influence in each panel's local "
+                                    "coordinates with two arctan2 (Program 8's form)"),
+        baseline_variants_max_abs_cl_difference=variants_agree,
+        comparison_float32=dict(diff32, airfoils=len(sections),
+                                median_abs_cl_difference=float(np.median(cl_errors)),
+                                fraction_within_1e_5=float(np.mean(cl_errors <= 1e-5)),
+                                note="our float32 grid (the timed run) vs the float64 baseline; "
+                                     "float32 inputs rounded from the same grid values"),
+        comparison_float64=dict(diff64, airfoils=len(sections), seconds=seconds64,
+                                airfoils_per_second=len(sections) / seconds64,
+                                note="our float64 path (jax_enable_x64, float64 inputs) vs the "
+                                     "float64 baseline on the subset; rate after compilation"),
+        workload=dict(n_panels=N_PANELS, thickness=[10.0, 18.0, step_t],
+                      camber=[0.0, 5.0, step_m], grid=[int(thickness.size), int(camber.size)],
+                      batch_size=int(thickness.size * camber.size), location=LOCATION,
+                      alpha_deg=ALPHA_DEG, trailing_edge="open (C = 0.1015)",
+                      baseline_subset=len(sections), repetitions=repetitions),
+        quick=args.quick,
+        jax_version=jax.__version__, numpy_version=np.__version__,
+        devices=[str(d) for d in jax.devices()],
+        machine=machine(),
+        load_average=dict(before=list(load_before), after=list(os.getloadavg())),
+        wall_seconds=time.perf_counter() - began,
+        date=datetime.now(UTC).isoformat(timespec="seconds"),
+        platform=platform.platform(),
+    )
+    write_atomically(args.output, result)
+
+    print(f"{'':28} {'airfoils/s':>11} {'x baseline':>10}")
+    print(f"{'ours (float32, batched)':28} {rate:11.0f} {rate / base_rate:10.1f}")
+    print(f"{'baseline (NumPy, 1 atan2)':28} {base_rate:11.0f} {1.0:10.1f}")
+    print(f"{'baseline (NumPy, Program 8)':28} {base8['airfoils_per_second']:11.0f} "
+          f"{base8['airfoils_per_second'] / base_rate:10.1f}")
+    print(f"max |cl - cl_baseline|: float32 {max_cl:.2e} (median {np.median(cl_errors):.1e}), "
+          f"float64 {diff64['max_abs_cl_difference']:.2e}; peak RSS {rss:.0f} MB; "
+          f"first call {mine['first_call_seconds']:.1f} s; {result['wall_seconds']:.0f} s")
+    print(f"targets met: {result['targets_met']}")
+    print(f"wrote {args.output}")
+    return result
+
+
+if __name__ == "__main__":
+    main()

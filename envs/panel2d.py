@@ -1,0 +1,454 @@
+"""Batched 2-D constant-strength doublet panel method (Dirichlet condition) in JAX.
+
+The aerodynamic model of the morphing-airfoil problem (Lampton, A., 2009, Ch. VIII, Sec. A) is
+an inviscid, incompressible, constant-strength doublet panel method with the Dirichlet boundary
+condition, Katz & Plotkin, *Low-Speed Aerodynamics* (2nd ed., 2001), Sec. 11.3.2 and their
+Program 8. This module solves it for many airfoils at once: the influence matrices of a chunk of
+airfoils are built with array operations and solved with one batched ``jnp.linalg.solve``.
+:func:`solve` takes arbitrary node sets; :func:`coefficients` builds NACA 4-digit sections
+(:mod:`naca`) inside the compiled core.
+
+Method
+------
+The airfoil is a closed polygon of ``n`` straight panels between ``n + 1`` nodes that run
+clockwise, from the trailing edge along the lower surface to the leading edge and back along the
+upper surface (first and last node at the trailing edge; they may differ, an open edge). Panel
+``j`` runs from node ``j`` to node ``j + 1``, has length ``l_j`` and carries a constant doublet
+strength ``mu_j``; its collocation point is its midpoint ``c_j``.
+
+Influence of a unit doublet panel at a point, in the panel's own coordinates (``x`` along the
+panel from its first node, ``z`` normal, panel length ``x2``; Program 8)::
+
+    phi = -(1/2pi) [atan2(z, x - x2) - atan2(z, x)]
+
+The bracket is the signed angle the panel subtends at the point, computed here without the
+rotation into panel coordinates as ``atan2(r1 x r2, r1 . r2)`` with ``r1``, ``r2`` the vectors
+from the panel's two nodes to the point (the same number; one ``atan2`` instead of two). A panel's
+influence at its own midpoint is ``1/2`` (the limit from inside the body).
+
+Wake: one semi-infinite doublet panel from the trailing edge downstream along ``+x`` (the chord
+direction, as in Program 8), with influence ``-(1/2pi) atan2(z_w, -x_w)``, ``(x_w, z_w)`` the
+point relative to the edge (Program 8's ``-0.15916 * DTHW`` with ``DTHW = -atan(z_w/x_w)``, the
+same number upstream of the edge; ``atan2`` stays right at the few midpoints a cambered open edge
+puts just downstream of it). The Kutta condition ``mu_w = mu_upper_TE - mu_lower_TE =
+mu_{n-1} - mu_0`` removes the wake unknown: its influence column is added to the last column and
+subtracted from the first (Program 8 keeps ``mu_w`` as an extra unknown with the row
+``-mu_1 + mu_M - mu_w = 0``; the solutions are the same).
+
+Open trailing edge (the NACA standard, C = 0.1015): Program 8 assumes a closed contour. Here the
+wake starts at the middle of the gap between the first and last node, and the two halves of the
+gap (from the last node to the middle, from the middle to the first node) are doublet panels
+carrying the strength of the panel next to them, ``mu_{n-1}`` and ``mu_0``: the contour is closed,
+the potential jumps by ``mu_w`` exactly where the wake leaves, no unknown is added, and a
+symmetric section stays exactly symmetric (a wake from the last node, as in Program 8, would not
+be). A closed edge has zero-length halves and is Program 8's case. Without the halves, the gap,
+which is several times longer than the cosine-spaced panels next to it, would leave the interior
+open and the solution wrong near the edge. The gap's own pressures are not integrated (Eq.
+8.6-8.7 integrate the two surfaces), so the open edge keeps a pressure drag of about 0.001 that
+does not fall with the panel count (the missing base force); with ``closed_te`` it tends to zero.
+
+Dirichlet condition (the total potential inside the body is constant): at every collocation
+point ``sum_j A_ij mu_j = -phi_inf(c_i)`` with ``phi_inf = x cos(alpha) + z sin(alpha)``
+(freestream speed 1), the potential measured from the trailing edge (``x``, ``z`` relative to the
+middle of the gap). The rows of ``A`` sum to 1 (the closed contour subtends a full turn at a
+point inside it: 1/2 from the panel under the point, 1/2 from the others; the wake adds and
+subtracts), so the choice of origin only shifts every ``mu`` by one constant and changes no
+velocity. It matters in float32: the systems have condition numbers of about 500-600, the
+smallest singular value belongs to the circulation (lift) and its left singular vector sits on
+the equations of the few panels at the trailing edge, where ``x`` is close to 1 and its rounding
+(half an ulp of 1) would move cl by about 2e-5; measured from the edge the right-hand side is
+small and exact there, and float32 cl agrees with float64 to a few 1e-6 (160 panels). Because
+the matrix does not depend on ``alpha``, each airfoil is solved once for the two right-hand sides
+of the freestream along ``x`` and along ``z``, and ``mu(alpha) = cos(alpha) mu_x + sin(alpha)
+mu_z``; many angles of one airfoil cost one factorisation. The batched systems are solved with
+``jnp.linalg.solve`` (LAPACK ``getrf``/``trsm`` on the CPU, with partial pivoting, which picks
+no row exchanges for these diagonally heavy matrices).
+
+Outside the body the total potential is ``-mu`` (plus a constant), so the tangential velocity
+is the derivative of the doublet strength along the surface. As in Program 8, ``(mu_{j+1} -
+mu_j) / ((l_j + l_{j+1}) / 2)`` is the derivative between neighbouring midpoints; at a midpoint
+the two neighbouring differences are combined with the second-order weights of the unequal
+spacing (one-sided at the first and last panel), and ``Cp = 1 - q_t^2``.
+
+Forces (dissertation Eq. 8.6-8.9), as panel sums of the midpoint pressures (``dx_j``, ``dz_j``
+the panel's node-to-node components; on the clockwise contour this is exactly the midpoint rule
+of the integrals)::
+
+    Cn = (1/c) int (Cp_lower - Cp_upper) dx               = -sum_j Cp_j dx_j
+    Ca = (1/c) int (Cp_upper dy_u/dx - Cp_lower dy_l/dx) dx =  sum_j Cp_j dz_j
+    cl = Cn cos(alpha) - Ca sin(alpha)
+    cd = Cn sin(alpha) + Ca cos(alpha)
+
+The pressure-integrated ``cd`` of an inviscid method is close to zero (d'Alembert); it is
+reported as computed, discretisation error included. Pitching moment, **nose-up positive**
+(the usual convention), about a point ``(x_r, 0)`` on the chord line::
+
+    cm = sum_j Cp_j [(x_j - x_r) dx_j + z_j dz_j]           (x_j, z_j: the panel midpoint)
+
+reported about the leading edge (``cm_le``, ``x_r = 0``, the dissertation's ``cm_le``) and the
+quarter chord (``cm_c4``, ``x_r = 1/4``). A lifting section has ``cm_le`` close to ``-cl/4``. The
+circulation gives the Kutta-Joukowski lift ``cl_kj = -2 mu_w`` as an independent check of the
+pressure integration (not in the dissertation).
+
+Conventions
+-----------
+* Coordinates and coefficients use a reference length of 1 (the NACA chord): for other node
+  sets, scale the nodes to unit chord (or divide the forces by the chord, and the moments by its
+  square). The moment reference points are ``(0, 0)`` and ``(0.25, 0)``. ``alpha`` is in
+  degrees, measured from the ``x`` axis; the freestream is ``(cos alpha, sin alpha)``.
+* Dtypes follow the inputs: float32 by default, float64 when ``jax_enable_x64`` is on and an
+  input is float64.
+* ``atan2`` of the influence coefficients is, in float32, a polynomial after reduction to
+  ``[0, 1]`` (``_atan2``; XLA's CPU ``atan2`` took most of the matrix build); float64 uses
+  ``jnp.arctan2``. Node-to-midpoint vectors are formed from node differences, so that no rounded
+  midpoint coordinate enters the short trailing-edge panels' geometry.
+* float32 round-off: cl within about 1e-5 of float64 (a few 1e-6 typically); cp within a few
+  1e-4 at the shortest panels (the differences of ``mu`` over the leading-edge panels).
+* The batch is processed in chunks of ``chunk`` airfoils: a Python loop calls one compiled core
+  per chunk (the last chunk is padded with copies of its first airfoil), so memory stays bounded
+  by the chunk (about ``chunk * n^2`` matrix entries) whatever the batch size and the compiled
+  core is reused for every batch of the same panel count. Batches smaller than ``chunk`` use the
+  next power of two (at least 8), which bounds the number of compilations.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.typing import ArrayLike
+
+from . import naca
+
+__all__ = [
+    "Coefficients",
+    "coefficients",
+    "influence_matrix",
+    "solve",
+]
+
+_INV_2PI = 1.0 / (2.0 * math.pi)
+_MIN_CHUNK = 8
+
+
+class Coefficients(NamedTuple):
+    """Results of :func:`solve` / :func:`coefficients`, each of the broadcast batch shape ``S``.
+
+    ``cp`` is ``S + (n_panels,)`` (at the panel midpoints, in node order) or ``None`` when it was
+    not asked for. Coefficients per unit reference length (the chord of a NACA section).
+    """
+
+    cl: jax.Array  # lift coefficient (pressure integration, Eq. 8.8)
+    cd: jax.Array  # pressure drag coefficient (Eq. 8.9), close to zero
+    cm_le: jax.Array  # pitching moment about the leading edge, nose-up positive
+    cm_c4: jax.Array  # pitching moment about the quarter chord, nose-up positive
+    cl_kj: jax.Array  # Kutta-Joukowski lift from the wake doublet (circulation), a check
+    cp: jax.Array | None  # pressure coefficients at the panel midpoints
+
+
+# --------------------------------------------------------------------------- the method
+
+
+def _influence(nodes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``(..., n, n)`` doublet influence matrix with the wake folded in by the Kutta condition.
+
+    Also returns the ``x`` and ``z`` offsets ``(..., n)`` of the collocation points from the
+    trailing edge (for the right-hand side).
+    """
+    x, z = nodes[..., 0], nodes[..., 1]
+    n = x.shape[-1] - 1
+    # vectors from every node k to every collocation point i, (..., n, n + 1), formed from node
+    # differences: a rounded midpoint near x = 1 would move by half an ulp of 1, a sizeable
+    # fraction of the short trailing-edge panels in float32
+    dx = _to_midpoints(x[..., None, :], x)
+    dz = _to_midpoints(z[..., None, :], z)
+    # the trailing edge: the middle of the (possibly open) gap between the first and last node
+    x0, xn = x[..., :1], x[..., -1:]
+    z0, zn = z[..., :1], z[..., -1:]
+    dx0, dz0 = _to_midpoints(x0, x), _to_midpoints(z0, z)  # from node 0, (..., n)
+    dxn, dzn = _to_midpoints(xn, x), _to_midpoints(zn, z)  # from node n
+    dxt, dzt = 0.5 * (dx0 + dxn), 0.5 * (dz0 + dzn)  # from the trailing edge
+    # semi-infinite wake doublet from the trailing edge along +x
+    aw = -_INV_2PI * _atan2(dzt, -dxt)
+    # an open edge: the two halves of the gap carry the strengths of the panels next to them
+    # (no influence when the edge is closed)
+    gap_upper = _subtended(dxn, dzn, dxt, dzt)
+    gap_lower = _subtended(dxt, dzt, dx0, dz0)
+    # angle subtended by panel j (nodes j, j + 1) at point i, 1/2 on the diagonal, and the
+    # Kutta condition mu_w = mu_{n-1} - mu_0: the wake column added to the last column and
+    # subtracted from the first (one elementwise expression, so that XLA writes the matrix in
+    # a single pass)
+    row = jnp.arange(n)[:, None]
+    col = jnp.arange(n)[None, :]
+    zero = jnp.zeros((), x.dtype)
+    a = jnp.where(row == col, jnp.asarray(0.5, x.dtype),
+                  _subtended(dx[..., :-1], dz[..., :-1], dx[..., 1:], dz[..., 1:]))
+    a = (a + jnp.where(col == 0, (gap_lower - aw)[..., :, None], zero)
+         + jnp.where(col == n - 1, (gap_upper + aw)[..., :, None], zero))
+    return a, dxt, dzt
+
+
+def _to_midpoints(origin: jax.Array, c: jax.Array) -> jax.Array:
+    """Coordinate differences ``midpoint_i - origin``: ``(..., n, m)`` for ``origin (..., 1|n, m)``.
+
+    ``c`` holds the node coordinates ``(..., n + 1)``; ``origin`` broadcasts against
+    ``(..., n, 1)`` (``(..., 1, m)`` for all nodes, ``(..., 1)`` for one).
+    """
+    if origin.ndim == c.ndim:  # one origin per batch entry: (..., 1) -> (..., n)
+        return 0.5 * ((c[..., :-1] - origin) + (c[..., 1:] - origin))
+    return 0.5 * ((c[..., :-1, None] - origin) + (c[..., 1:, None] - origin))
+
+
+def _subtended(x1: jax.Array, z1: jax.Array, x2: jax.Array, z2: jax.Array) -> jax.Array:
+    """Influence ``-(1/2pi) angle`` of a unit doublet panel at a point.
+
+    ``(x1, z1)`` and ``(x2, z2)`` are the vectors from the panel's first and second node to the
+    point; the angle from the first to the second is the bracket of Program 8's formula.
+    """
+    return -_INV_2PI * _atan2(x1 * z2 - z1 * x2, x1 * x2 + z1 * z2)
+
+
+# atan(t) = t P(t^2) on [0, 1]: a weighted least-squares fit of our own (degree 9 in t^2); the
+# approximation error is below 1e-9, under float32 round-off (about 1e-7 for the evaluation).
+_ATAN_COEFFICIENTS = (
+    9.9999998056e-01, -3.3333180390e-01, 1.9996437036e-01, -1.4247224487e-01, 1.0878018007e-01,
+    -8.2137830370e-02, 5.5028442603e-02, -2.8491101110e-02, 9.5675092948e-03, -1.5093401410e-03,
+)
+
+
+def _atan2(y: jax.Array, x: jax.Array) -> jax.Array:
+    """``atan2`` for the influence coefficients.
+
+    float32: a polynomial after reduction to ``[0, 1]`` (about ten times faster than XLA's CPU
+    ``atan2``, which dominated the matrix build, and as accurate to float32 round-off). Other
+    dtypes: ``jnp.arctan2`` (the polynomial's 1e-9 would show in float64).
+    """
+    if y.dtype != jnp.float32:
+        return jnp.arctan2(y, x)
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    hi, lo = jnp.maximum(ax, ay), jnp.minimum(ax, ay)
+    t = lo / jnp.where(hi == 0.0, 1.0, hi)
+    s = t * t
+    p = _ATAN_COEFFICIENTS[-1]
+    for c in _ATAN_COEFFICIENTS[-2::-1]:
+        p = p * s + c
+    p = p * t
+    p = jnp.where(ay > ax, 0.5 * math.pi - p, p)
+    p = jnp.where(x < 0.0, math.pi - p, p)
+    return jnp.copysign(p, y)
+
+
+def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coefficients:
+    """Solve a chunk: ``nodes`` ``(C, n + 1, 2)``, ``alpha`` ``(C, K)`` in radians."""
+    x, z = nodes[..., 0], nodes[..., 1]
+    xm = 0.5 * (x[..., :-1] + x[..., 1:])
+    zm = 0.5 * (z[..., :-1] + z[..., 1:])
+    ddx = jnp.diff(x, axis=-1)
+    ddz = jnp.diff(z, axis=-1)
+    length = jnp.sqrt(ddx**2 + ddz**2)
+
+    a, dxt, dzt = _influence(nodes)
+    # unit freestream along x and along z; its potential measured from the trailing edge (the
+    # closed contour's rows sum to 1, so a constant only shifts mu by that constant) keeps the
+    # right-hand side exact where the lift is decided (module docstring)
+    rhs = -jnp.stack([dxt, dzt], axis=-1)
+    mu = jnp.linalg.solve(a, rhs)  # (C, n, 2), LAPACK getrf + trsm on the CPU
+
+    # derivative of mu along the surface at the midpoints (Program 8's differences)
+    h = 0.5 * (length[..., :-1] + length[..., 1:])  # (C, n - 1) midpoint-to-midpoint arc
+    g = jnp.diff(mu, axis=-2) / h[..., None]  # (C, n - 1, 2)
+    hb, hf = h[..., :-1, None], h[..., 1:, None]
+    inner = (hf * g[..., :-1, :] + hb * g[..., 1:, :]) / (hb + hf)
+    dmu = jnp.concatenate([g[..., :1, :], inner, g[..., -1:, :]], axis=-2)  # (C, n, 2)
+
+    ca, sa = jnp.cos(alpha), jnp.sin(alpha)  # (C, K)
+    q = ca[..., None] * dmu[:, None, :, 0] + sa[..., None] * dmu[:, None, :, 1]  # (C, K, n)
+    cp = 1.0 - q**2
+    ddx_, ddz_ = ddx[:, None, :], ddz[:, None, :]
+    cn = -jnp.sum(cp * ddx_, axis=-1)
+    cax = jnp.sum(cp * ddz_, axis=-1)
+    cm_le = jnp.sum(cp * (xm[:, None, :] * ddx_ + zm[:, None, :] * ddz_), axis=-1)
+    cm_c4 = jnp.sum(cp * ((xm[:, None, :] - 0.25) * ddx_ + zm[:, None, :] * ddz_), axis=-1)
+    mu_w = mu[:, -1, :] - mu[:, 0, :]  # (C, 2)
+    cl_kj = -2.0 * (ca * mu_w[:, None, 0] + sa * mu_w[:, None, 1])
+    return Coefficients(
+        cl=cn * ca - cax * sa,
+        cd=cn * sa + cax * ca,
+        cm_le=cm_le,
+        cm_c4=cm_c4,
+        cl_kj=cl_kj,
+        cp=cp if with_cp else None,
+    )
+
+
+@partial(jax.jit, static_argnames=("with_cp",))
+def _core_nodes(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coefficients:
+    return _coefficients(nodes, alpha, with_cp)
+
+
+@partial(jax.jit, static_argnames=("n_panels", "closed_te", "with_cp"))
+def _core_naca(params: jax.Array, alpha: jax.Array, n_panels: int, closed_te: bool,
+               with_cp: bool) -> Coefficients:
+    nodes = naca.coordinates(params[:, 0], params[:, 1], params[:, 2], n_panels, closed_te)
+    return _coefficients(nodes, alpha, with_cp)
+
+
+# --------------------------------------------------------------------------- batching
+
+
+class _Plan(NamedTuple):
+    shape: tuple[int, ...]  # broadcast result shape S
+    perm: tuple[int, ...]  # airfoil axes of S first, then the angle-only axes
+    airfoils: int  # number of distinct airfoils (product of the airfoil axes)
+    angles: int  # angles per airfoil (product of the angle-only axes)
+
+
+def _plan(airfoil_shape: tuple[int, ...], alpha_shape: tuple[int, ...]) -> _Plan:
+    """Split the broadcast shape into airfoil axes and axes along which only alpha varies."""
+    try:
+        shape = tuple(np.broadcast_shapes(airfoil_shape, alpha_shape))
+    except ValueError:
+        raise ValueError(f"alpha_deg: shape {alpha_shape} does not broadcast with the airfoil "
+                         f"batch shape {airfoil_shape}") from None
+    padded = (1,) * (len(shape) - len(airfoil_shape)) + tuple(airfoil_shape)
+    angle_axes = tuple(d for d in range(len(shape)) if padded[d] == 1 and shape[d] != 1)
+    airfoil_axes = tuple(d for d in range(len(shape)) if d not in angle_axes)
+    return _Plan(shape, airfoil_axes + angle_axes,
+                 math.prod(shape[d] for d in airfoil_axes),
+                 math.prod(shape[d] for d in angle_axes))
+
+
+def _chunk_size(chunk: int, airfoils: int, angles: int, n_panels: int) -> int:
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
+        raise ValueError(f"chunk: expected a positive integer, got {chunk!r}")
+    if angles > n_panels:  # keep the per-angle arrays (chunk, angles, n) below the matrices
+        chunk = max(1, chunk * n_panels // angles)
+    if airfoils >= chunk:
+        return int(chunk)
+    return max(min(_MIN_CHUNK, int(chunk)), 1 << max(airfoils - 1, 0).bit_length())
+
+
+def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_panels: int,
+         with_cp: bool) -> Coefficients:
+    """Call ``core(inputs[chunk], alpha[chunk])`` chunk by chunk and reassemble shape ``S``."""
+    total = inputs.shape[0]
+    if total == 0 or plan.angles == 0:  # an empty batch
+        empty = jnp.zeros(plan.shape, alpha.dtype)
+        cp = jnp.zeros(plan.shape + (n_panels,), alpha.dtype) if with_cp else None
+        return Coefficients(empty, empty, empty, empty, empty, cp)
+    pieces = []
+    for start in range(0, total, size):
+        stop = min(start + size, total)
+        x, a = inputs[start:stop], alpha[start:stop]
+        pad = size - (stop - start)
+        if pad:  # copies of a real airfoil: a zero geometry would make a singular matrix
+            x = jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)])
+            a = jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)])
+        out = core(x, a)
+        if pad:
+            out = jax.tree_util.tree_map(lambda v, k=stop - start: v[:k], out)
+        pieces.append(out)
+    if len(pieces) == 1:
+        joined = pieces[0]
+    else:
+        joined = jax.tree_util.tree_map(lambda *vs: jnp.concatenate(vs), *pieces)
+
+    shape, perm = plan.shape, plan.perm
+    inverse = tuple(int(i) for i in np.argsort(perm))
+    permuted = tuple(shape[d] for d in perm)
+
+    def back(v: jax.Array) -> jax.Array:
+        extra = v.shape[2:]
+        v = v.reshape(permuted + extra)
+        return v.transpose(inverse + tuple(range(len(shape), len(shape) + len(extra))))
+
+    return jax.tree_util.tree_map(back, joined)
+
+
+def _alpha_radians(alpha_deg: ArrayLike, plan: _Plan, dtype: jnp.dtype) -> jax.Array:
+    a = jnp.broadcast_to(jnp.asarray(alpha_deg, dtype=dtype), plan.shape)
+    a = a.transpose(plan.perm).reshape(plan.airfoils, plan.angles)
+    return jnp.deg2rad(a)
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def influence_matrix(nodes: ArrayLike) -> jax.Array:
+    """The ``(..., n, n)`` system matrix of node sets ``(..., n + 1, 2)`` (wake folded in).
+
+    Row ``i`` is the potential at collocation point ``i`` (inside limit) of unit doublets on
+    each panel, the wake's influence added to column ``n - 1`` and subtracted from column 0 (the
+    Kutta condition). Not chunked; for inspection and tests.
+    """
+    nodes = jnp.asarray(nodes)
+    if not jnp.issubdtype(nodes.dtype, jnp.inexact):
+        nodes = nodes.astype(jnp.result_type(float))
+    return _influence(nodes)[0]
+
+
+def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 1024,
+          with_cp: bool = True) -> Coefficients:
+    """Panel solution of arbitrary airfoils given by their nodes.
+
+    Parameters
+    ----------
+    nodes : array ``B + (n + 1, 2)``
+        Panel nodes ``(x, z)`` of each airfoil, clockwise from the lower trailing-edge point to
+        the upper one (module docstring), reference length 1. ``n >= 3``.
+    alpha_deg : array broadcastable with ``B``
+        Angle of attack in degrees. Where ``alpha_deg`` has axes along which the nodes do not
+        vary, each airfoil is factorised once for all its angles.
+    chunk : int
+        Airfoils per compiled call (bounds the memory; see the module docstring).
+    with_cp : bool
+        Whether to return the midpoint pressure coefficients (``False`` saves
+        ``S * n`` entries of memory).
+
+    Returns
+    -------
+    Coefficients
+        Arrays of the broadcast shape ``S`` of ``B`` and ``alpha_deg`` (``cp``: ``S + (n,)``).
+    """
+    nodes = jnp.asarray(nodes)
+    if nodes.ndim < 2 or nodes.shape[-1] != 2 or nodes.shape[-2] < 4:
+        raise ValueError(f"nodes: expected shape (..., n + 1, 2) with n >= 3 panels, "
+                         f"got {nodes.shape}")
+    dtype = jnp.result_type(jnp.float32, nodes, alpha_deg)
+    plan = _plan(nodes.shape[:-2], np.shape(alpha_deg))
+    n = nodes.shape[-2] - 1
+    flat = nodes.astype(dtype).reshape((plan.airfoils,) + nodes.shape[-2:])
+    size = _chunk_size(chunk, plan.airfoils, plan.angles, n)
+    core = partial(_core_nodes, with_cp=with_cp)
+    return _run(core, flat, _alpha_radians(alpha_deg, plan, dtype), size, plan, n, with_cp)
+
+
+def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike = 0.4,
+                 alpha_deg: ArrayLike = 0.0, n_panels: int = 160, *, chunk: int = 1024,
+                 closed_te: bool = False, with_cp: bool = True, check: bool = True
+                 ) -> Coefficients:
+    """Panel solution of NACA 4-digit sections (:mod:`naca`) at angles of attack.
+
+    ``thickness`` (% chord), ``camber`` (% chord), ``location`` of maximum camber (fraction of
+    chord) and ``alpha_deg`` (degrees) broadcast to the result shape ``S``; each section is
+    factorised once for all the angles along axes where only ``alpha_deg`` varies. ``n_panels``
+    (even, >= 20) cosine-spaced panels, ``closed_te`` the thickness form (standard open edge by
+    default). The geometry is generated inside the compiled core, chunk by chunk. ``check``
+    validates the section parameters on the host first (:func:`naca.validate`; it needs
+    concrete values). The learning problem's state limits are :func:`naca.check_limits`.
+    """
+    if check:
+        naca.validate(thickness, camber, location, n_panels)
+    dtype = jnp.result_type(jnp.float32, thickness, camber, location, alpha_deg)
+    t, m, p = jnp.broadcast_arrays(*(jnp.asarray(v, dtype=dtype)
+                                     for v in (thickness, camber, location)))
+    plan = _plan(t.shape, np.shape(alpha_deg))
+    params = jnp.stack([t, m, p], axis=-1).reshape(plan.airfoils, 3)
+    size = _chunk_size(chunk, plan.airfoils, plan.angles, n_panels)
+    core = partial(_core_naca, n_panels=n_panels, closed_te=closed_te, with_cp=with_cp)
+    return _run(core, params, _alpha_radians(alpha_deg, plan, dtype), size, plan, n_panels,
+                with_cp)
