@@ -8,12 +8,14 @@ builds it from its configuration table.
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from . import thermal
+from . import airfoil, thermal
 
 PROBLEMS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
+    "airfoil": airfoil.build,
     "thermal": thermal.build,
 }
 
 DESCRIPTIONS = {
+    "airfoil": "the morphing airfoil: NACA 4-digit shape to meet lift/drag/moment goals (Ch. VIII)",
     "thermal": "thermal location for autonomous soaring in Allen's updraft field (Ch. X)",
 }

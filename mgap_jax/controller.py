@@ -10,6 +10,7 @@ gathers and a rollout batch is one vmapped loop.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -74,6 +75,34 @@ def rollout(tables: ControllerTables, q: jax.Array, start, max_steps: int):
     status0 = jnp.where(tables.terminal[start_vertex], 1, 0)
     point, steps, status = jax.lax.while_loop(cond, body, (start, jnp.int32(0), status0))
     return status == 1, steps, point
+
+
+@partial(jax.jit, static_argnums=3)
+def _path(tables: ControllerTables, q: jax.Array, start, max_steps: int):
+    """Points ``(max_steps + 1, N)`` of a greedy rollout (frozen once it ended) and the status
+    after each step (0 going, 1 goal, -1 left the space)."""
+    _, start_vertex = _locate(tables, start)
+    status0 = jnp.where(tables.terminal[start_vertex], 1, 0)
+
+    def step(carry, _):
+        point, status = carry
+        region, vertex = _locate(tables, point)
+        action = jnp.argmax(q[vertex])
+        axis = action // 2
+        direction = 2 * (action % 2) - 1
+        moved = point + jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0) * \
+            tables.spacing[region]
+        tol = 1e-6 * jnp.maximum(tables.space_upper - tables.space_lower, 1.0)
+        outside = jnp.any((moved < tables.space_lower - tol) | (moved > tables.space_upper + tol))
+        _, reached = _locate(tables, moved)
+        new_status = jnp.where(outside, -1, jnp.where(tables.terminal[reached], 1, 0))
+        going = status == 0
+        point = jnp.where(going & ~outside, moved, point)
+        status = jnp.where(going, new_status, status)
+        return (point, status), (point, status)
+
+    _, (points, statuses) = jax.lax.scan(step, (start, status0), None, length=max_steps)
+    return jnp.concatenate([start[None], points]), statuses
 
 
 @jax.jit
@@ -144,6 +173,17 @@ class Controller:
             return np.ones(self.q.shape[0])
         out = _success_batch(self.tables, self.q, keys, self.max_steps, jnp.zeros(n_starts))
         return np.asarray(out, np.float64)
+
+    def path(self, start, run: int = 0, max_steps: int | None = None):
+        """The states of one greedy rollout of run ``run`` from ``start``: ``(points (T + 1, N),
+        success)``, the points up to the step that ended it (a goal, the edge, the limit)."""
+        steps = int(max_steps or self.max_steps)
+        point = jnp.asarray(start, self.tables.lower.dtype)
+        points, status = _path(self.tables, self.q[run], point, steps)
+        points, status = np.asarray(points), np.asarray(status)
+        ended = np.flatnonzero(status != 0)
+        last = int(ended[0]) + 1 if ended.size else steps
+        return points[: last + 1], bool(ended.size and status[ended[0]] == 1)
 
     def rollout(self, start, run: int = 0, max_steps: int | None = None):
         """One greedy rollout of run ``run`` from the point ``start`` (for figures and checks)."""

@@ -13,6 +13,8 @@
   x-y projection for problems of three or more dimensions.
 - ``updraft_field.png`` (thermal problems): the vertical velocity of the field with the updraft
   centres and the region boxes.
+- ``airfoil_episode.png`` (airfoil problems): the initial and final shapes and the state and
+  coefficient progression of a greedy episode of the final controller (Fig. 30-31, 46-47).
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never through
 ``pyplot``, so that drawing needs no display and leaves no global figure state behind.
@@ -601,6 +603,76 @@ def draw_updraft_field(result, path: str | Path, problem=None, resolution: int =
 # ----------------------------------------------------------------------------------- draw_all
 
 
+def greedy_episode(result, problem=None, run: int = 0):
+    """A greedy episode of the final controller from the level-1 start farthest from the goal
+    (in the primary metric): ``(problem, points (T + 1, N), coefficients along it, success)``."""
+    from mgap_jax import controller as controller_module
+    from mgap_jax import driver
+
+    if problem is None:
+        problem = driver.build_problem(result.config)
+    first = result.levels[0].regions[0]
+    vertices = first.grid.vertices()
+    metric = np.asarray(problem.features(vertices)["metric"])
+    candidates = np.flatnonzero(~first.goal)
+    start = vertices[candidates[np.argmax(np.abs(metric[candidates] - problem.goal.value))]]
+    source = "approximation" if all(r.q_approx is not None for r in result.regions) else "table"
+    control = controller_module.Controller.from_result(result, source=source)
+    points, success = control.path(start, run=run)
+    return problem, points, problem.coefficients(points), success
+
+
+def airfoil_episode_figure(result, problem=None, run: int = 0) -> Figure:
+    """The airfoil's initial and final shapes and the state and coefficient progression of a
+    greedy episode (Fig. 30-31, 46-47)."""
+    from mgap_jax.envs import naca
+
+    problem, points, coefficients, success = greedy_episode(result, problem, run)
+    n_states = points.shape[1]
+    figure = _new_figure((3.2 * (n_states + 3), 4.2))
+    axes = figure.subplots(1, n_states + 2, width_ratios=[2.2] + [1.0] * (n_states + 1))
+    params = problem.parameters(points[[0, -1]])
+    shapes = np.asarray(naca.coordinates(params["thickness"], params["camber"],
+                                         params["location"], n_panels=120))
+    for shape, style, label in ((shapes[0], "--", "initial"), (shapes[1], "-", "final")):
+        text = naca.designation(*(float(params[k][0 if label == "initial" else 1])
+                                  for k in ("thickness", "camber", "location")))
+        axes[0].plot(shape[:, 0], shape[:, 1], style, color="k" if label == "final" else "grey",
+                     label=f"{label}: {text}")
+    axes[0].set_aspect("equal")
+    axes[0].set_xlabel("x/c")
+    axes[0].set_title("shape")
+    axes[0].legend(loc="upper center", bbox_to_anchor=(0.5, -0.3), fontsize="small")
+    steps = np.arange(len(points))
+    for i, name in enumerate(problem.state_names):
+        ax = axes[1 + i]
+        ax.plot(steps, points[:, i], marker=".", color=f"C{i}")
+        ax.set_xlabel("decision step")
+        ax.set_ylabel(f"{name} ({problem.state_units[i]})")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax = axes[-1]
+    name = problem.metric_name
+    ax.plot(steps, coefficients[name], marker=".", color="k")
+    final_range = problem.goal_range(len(result.levels), result.config.aag.gf)
+    if problem.goal.kind == "band":
+        ax.axhspan(problem.goal.value - final_range, problem.goal.value + final_range,
+                   color="tab:green", alpha=0.3, label=f"goal +- {final_range:g}")
+    else:
+        ax.axhline(problem.goal.value, color="tab:green", label="goal limit")
+    ax.set_xlabel("decision step")
+    ax.set_ylabel(name)
+    ax.legend(loc="best", fontsize="small")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    figure.suptitle(f"greedy episode of run {run}: {'reaches' if success else 'misses'} the goal "
+                    f"in {len(points) - 1} steps")
+    return figure
+
+
+def draw_airfoil_episode(result, path: str | Path, problem=None) -> Path:
+    """``airfoil_episode.png``: :func:`airfoil_episode_figure`."""
+    return _save(airfoil_episode_figure(result, problem), path)
+
+
 _DRAWERS: dict[str, Callable] = {
     "success.png": draw_success,
     "policy_change.png": draw_policy_change,
@@ -608,6 +680,7 @@ _DRAWERS: dict[str, Callable] = {
     "policy.png": draw_policy,
     "visits.png": draw_visits,
     "updraft_field.png": draw_updraft_field,
+    "airfoil_episode.png": draw_airfoil_episode,
 }
 
 
@@ -621,6 +694,8 @@ def figure_names(result) -> list[str]:
         names.append("visits.png")
     if result.problem.get("name") == "thermal":
         names.append("updraft_field.png")
+    if result.problem.get("name") == "airfoil":
+        names.append("airfoil_episode.png")
     return names
 
 

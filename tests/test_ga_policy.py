@@ -251,3 +251,20 @@ def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
     assert data["final_success"] >= 0.98
     assert data["episodes_used"] < data["episodes_allowed"]
     assert all(len(level["genomes"]) == 4 for level in data["levels"])
+
+
+def test_controller_path_is_the_rollout_step_by_step(mgap_run):
+    control = controller.Controller.from_result(mgap_run, source="table")
+    first = mgap_run.levels[0].regions[0]
+    spacing = np.asarray(first.grid.spacing)
+    for start in first.grid.vertices()[~first.goal][::7]:
+        points, success = control.path(start)
+        ok, steps, final = control.rollout(start)
+        assert success == ok and len(points) - 1 == steps
+        np.testing.assert_allclose(points[-1], final)
+        np.testing.assert_allclose(points[0], start)
+        moves = np.abs(np.diff(points, axis=0))
+        # one axis at a time, by the spacing of the level the point was in (level 1 or 2)
+        assert ((moves > 0).sum(axis=1) == 1).all()
+        assert np.all((np.isclose(moves.max(axis=1), spacing[0]))
+                      | np.isclose(moves.max(axis=1), 0.5 * spacing[0]))

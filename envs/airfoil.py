@@ -1,0 +1,274 @@
+"""The morphing airfoil (Lampton 2009, Ch. VIII) as a grid learning problem.
+
+The states are any subset of the four shape parameters of a NACA 4-digit section and its
+incidence, in the dissertation's units: ``thickness`` and ``camber`` in % chord, ``location`` of
+maximum camber as a fraction of chord, ``alpha`` in degrees (Tables XIII and XV); the others are
+held at fixed values. The physics at a vertex is the section's lift, drag and moment coefficients
+from the batched doublet panel method of :mod:`mgap_jax.envs.panel2d` (chord 1 m, 160 panels by
+default).
+
+Goals are conditions on the coefficients, written as in Table XVI: ``"cl >= 0.4"``,
+``"cd <= 0.003"``, ``"cl = 0.3 +- 0.025"``, and a list of them is their conjunction. The first
+condition is the *primary* one: its coefficient is the metric of the gradient reward (Eq. 8.11)
+and its range shrinks with the level (``gr^{j+1} = gw gr^j``, or ``gf gr^j`` without a goal
+factor, SPEC 3); every band condition shrinks by the same factor.
+
+A level's coefficient table is computed once for all its vertices (one batched call) and cached
+on disk under ``$XDG_CACHE_HOME/mgap-jax/airfoil`` (default ``~/.cache``), keyed by the points,
+the fixed parameters, the panel count and the trailing edge, so that a rerun does not recompute
+it (``cache = false`` turns this off). Cache files are written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mgap_jax.config import ConfigError, check, from_mapping
+from mgap_jax.grids import Grid
+from mgap_jax.problem import Goal, GridProblem, problem_section
+
+STATES = ("thickness", "camber", "location", "alpha")
+UNITS = {"thickness": "% chord", "camber": "% chord", "location": "x/c", "alpha": "deg"}
+# Table XV: the limits of the state variables.
+LIMITS = {"thickness": (10.0, 18.0), "camber": (0.0, 5.0), "location": (0.2, 0.8),
+          "alpha": (-5.0, 5.0)}
+COEFFICIENTS = ("cl", "cd", "cm_le", "cm_c4")
+_CACHE_VERSION = 1
+
+_CONDITION = re.compile(
+    r"^\s*(?P<name>[a-z_0-9]+)\s*(?P<op>>=|<=|=)\s*(?P<value>[-+0-9.eE]+)"
+    r"(\s*\+-\s*(?P<range>[-+0-9.eE]+))?\s*$"
+)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One goal condition on a coefficient: a band ``|c - value| <= range``, or a limit."""
+
+    coefficient: str
+    kind: str  # "band", "at_least" or "at_most"
+    value: float
+    range: float = 0.0
+
+    def text(self) -> str:
+        if self.kind == "band":
+            return f"{self.coefficient} = {self.value:g} +- {self.range:g}"
+        return f"{self.coefficient} {'>=' if self.kind == 'at_least' else '<='} {self.value:g}"
+
+
+def parse_condition(text: str, key: str = "problem.goal") -> Condition:
+    """``"cl >= 0.4"``, ``"cd <= 0.003"`` or ``"cl = 0.3 +- 0.025"``."""
+    match = _CONDITION.match(text)
+    if match is None:
+        raise ConfigError(
+            f'{key}: expected a condition like "cl >= 0.4", "cd <= 0.003" or '
+            f'"cl = 0.3 +- 0.025", got {text!r}'
+        )
+    name, op = match["name"], match["op"]
+    if name not in COEFFICIENTS:
+        raise ConfigError(f"{key}: unknown coefficient {name!r} (expected one of "
+                          f"{', '.join(COEFFICIENTS)})")
+    try:
+        value = float(match["value"])
+        width = None if match["range"] is None else float(match["range"])
+    except ValueError:
+        raise ConfigError(f"{key}: {text!r} has a number that does not parse") from None
+    if op == "=":
+        if width is None or not width > 0:
+            raise ConfigError(f"{key}: a band needs a positive range, as in "
+                              f'"{name} = {value:g} +- 0.025", got {text!r}')
+        return Condition(name, "band", value, width)
+    if width is not None:
+        raise ConfigError(f"{key}: a one-sided limit takes no range, got {text!r}")
+    return Condition(name, "at_least" if op == ">=" else "at_most", value)
+
+
+def _states_ok(v) -> bool:
+    return len(v) >= 1 and len(set(v)) == len(v) and all(s in STATES for s in v)
+
+
+@dataclass(frozen=True)
+class AirfoilConfig:
+    """The ``[problem]`` keys of the airfoil problem (units: % chord, x/c, degrees)."""
+
+    states: tuple[str, ...] = field(
+        default=("thickness", "camber"),
+        metadata=check(_states_ok, f"distinct state names out of {', '.join(STATES)}"),
+    )
+    spacing: tuple[float, ...] = field(
+        default=(0.5, 0.5), metadata=check(lambda v: all(h > 0 for h in v), "positive spacings")
+    )
+    lower: tuple[float, ...] | None = None
+    upper: tuple[float, ...] | None = None
+    thickness: float = 12.0
+    camber: float = 2.0
+    location: float = 0.4
+    alpha: float = 0.0
+    goal: tuple[str, ...] = ("cl = 0.3 +- 0.025",)
+    goal_factor: float | None = field(
+        default=None, metadata=check(lambda v: 0 < v <= 1, "a goal factor gw in (0, 1]")
+    )
+    reward: str = field(
+        default="gradient",
+        metadata=check(lambda v: v in ("gradient", "sparse"), '"gradient" or "sparse"'),
+    )
+    n_panels: int = field(
+        default=160, metadata=check(lambda v: 20 <= v <= 2000, "an integer in 20..2000")
+    )
+    closed_te: bool = False
+    cache: bool = True
+
+
+class AirfoilProblem(GridProblem):
+    """Morph a NACA 4-digit section until its coefficients meet the goal (Ch. VIII)."""
+
+    name = "airfoil"
+
+    def __init__(self, config: AirfoilConfig):
+        self.config = config
+        self.state_names = tuple(config.states)
+        self.state_units = tuple(UNITS[s] for s in config.states)
+        n = len(config.states)
+        for key in ("spacing", "lower", "upper"):
+            value = getattr(config, key)
+            if value is not None and len(value) != n:
+                raise ConfigError(f"problem.{key}: expected {n} values (one per state "
+                                  f"{', '.join(config.states)}), got {len(value)}")
+        lower = config.lower or tuple(LIMITS[s][0] for s in config.states)
+        upper = config.upper or tuple(LIMITS[s][1] for s in config.states)
+        for i, state in enumerate(config.states):
+            lo, hi = LIMITS[state]
+            if not lo <= lower[i] < upper[i] <= hi:
+                raise ConfigError(
+                    f"problem.lower/upper: {state} must lie in {lo:g}..{hi:g} {UNITS[state]} "
+                    f"(Table XV) with lower < upper, got {lower[i]:g}..{upper[i]:g}"
+                )
+        for state in STATES:
+            if state in config.states:
+                continue
+            lo, hi = LIMITS[state]
+            value = getattr(config, state)
+            if not lo <= value <= hi:
+                raise ConfigError(f"problem.{state}: expected a fixed {state} in {lo:g}..{hi:g} "
+                                  f"{UNITS[state]} (Table XV), got {value:g}")
+        self.lower = tuple(float(v) for v in lower)
+        self.upper = tuple(float(v) for v in upper)
+        self.spacing = tuple(float(h) for h in config.spacing)
+        try:
+            Grid.make(self.lower, self.upper, self.spacing)
+        except ValueError as error:
+            raise ConfigError(f"problem.{error}") from None
+        if not config.goal:
+            raise ConfigError("problem.goal: expected at least one condition")
+        self.conditions = tuple(parse_condition(text, f"problem.goal[{i}]")
+                                for i, text in enumerate(config.goal))
+        primary = self.conditions[0]
+        self.goal = Goal(value=primary.value, range=primary.range or 1.0, kind=primary.kind)
+        self.goal_factor = config.goal_factor
+        self.reward = config.reward
+        self.metric_name = primary.coefficient
+
+    # ------------------------------------------------------------------ physics
+
+    def parameters(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """The four section parameters at ``points (n, N)`` (fixed ones broadcast)."""
+        points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
+        out = {}
+        for state in STATES:
+            if state in self.state_names:
+                out[state] = points[:, self.state_names.index(state)]
+            else:
+                out[state] = np.full(points.shape[0], float(getattr(self.config, state)))
+        return out
+
+    def coefficients(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """cl, cd, cm_le and cm_c4 at ``points`` (cached on disk per table)."""
+        points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
+        path = self._cache_path(points) if self.config.cache else None
+        if path is not None and path.is_file():
+            try:
+                with np.load(path) as stored:
+                    return {k: stored[k] for k in COEFFICIENTS}
+            except (OSError, ValueError, KeyError):
+                pass  # a damaged cache entry is recomputed
+        from . import panel2d
+
+        p = self.parameters(points)
+        result = panel2d.coefficients(
+            p["thickness"], p["camber"], p["location"], p["alpha"],
+            n_panels=self.config.n_panels, closed_te=self.config.closed_te, with_cp=False,
+        )
+        table = {k: np.asarray(_field(result, k), np.float64) for k in COEFFICIENTS}
+        if path is not None:
+            _save_atomically(path, table)
+        return table
+
+    def features(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        table = self.coefficients(points)
+        n = len(table["cl"])
+        return {"metric": table[self.metric_name], "sink": np.zeros(n, bool), **table}
+
+    def goal_mask(self, features: Mapping[str, np.ndarray], goal_range: float) -> np.ndarray:
+        """The conjunction of the conditions; band ranges shrink with the primary's."""
+        scale = goal_range / self.goal.range if self.goal.kind == "band" else 1.0
+        mask = np.ones(len(features["metric"]), bool)
+        for c in self.conditions:
+            values = np.asarray(features[c.coefficient])
+            if c.kind == "band":
+                mask &= np.abs(values - c.value) <= c.range * scale
+            elif c.kind == "at_least":
+                mask &= values >= c.value
+            else:
+                mask &= values <= c.value
+        return mask
+
+    def _cache_path(self, points: np.ndarray) -> Path:
+        digest = hashlib.sha256()
+        digest.update(f"v{_CACHE_VERSION}".encode())
+        digest.update(repr((self.state_names, self.config.n_panels, self.config.closed_te,
+                            [getattr(self.config, s) for s in STATES
+                             if s not in self.state_names])).encode())
+        digest.update(np.ascontiguousarray(points).tobytes())
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        return base / "mgap-jax" / "airfoil" / f"{digest.hexdigest()[:32]}.npz"
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        out["goal_conditions"] = [c.text() for c in self.conditions]
+        out["fixed"] = {s: getattr(self.config, s) for s in STATES if s not in self.state_names}
+        out["n_panels"] = self.config.n_panels
+        out["trailing_edge"] = "closed" if self.config.closed_te else "open"
+        return out
+
+
+def _field(result, name: str):
+    return result[name] if isinstance(result, Mapping) else getattr(result, name)
+
+
+def _save_atomically(path: Path, table: dict[str, np.ndarray]) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+    except OSError:
+        return  # an unwritable cache only costs a recomputation
+    try:
+        with os.fdopen(fd, "wb") as stream:
+            np.savez(stream, **table)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def build(raw: Mapping[str, Any]) -> AirfoilProblem:
+    """The airfoil problem from its ``[problem]`` table."""
+    return AirfoilProblem(from_mapping(AirfoilConfig, problem_section(raw), "problem"))
