@@ -174,6 +174,7 @@ class AAGConfig:
     )
     cluster_cutoff: float = field(default=1.0, metadata=_positive)
     cluster_depth: int = field(default=2, metadata=check(lambda v: v >= 1, "an integer >= 1"))
+    carry_over: bool = True  # false: every level starts from zero ("brute force", Ch. VIII.3.a)
 
 
 @dataclass(frozen=True)

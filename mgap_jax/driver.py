@@ -386,7 +386,10 @@ def run(config: Config, *, problem: GridProblem | None = None,
                 cutoff=config.aag.cluster_cutoff, depth=config.aag.cluster_depth,
             )
             for child in found:
-                q0 = roi.carry_over(parent.grid, parent.q, child.grid)
+                if config.aag.carry_over:
+                    q0 = roi.carry_over(parent.grid, parent.q, child.grid)
+                else:  # every level a separate problem from a blank slate (Ch. VIII.3.a)
+                    q0 = np.zeros((n_runs, child.grid.size, n_actions))
                 candidate = _make_region(problem, child.grid, parent_index, next_range, q0)
                 if _learnable(candidate):
                     children.append(candidate)

@@ -164,3 +164,19 @@ def test_float64_runs_when_64_bit_jax_is_on(bowl, x64):
 def test_float64_without_64_bit_jax_is_refused(bowl):
     with pytest.raises(config_module.ConfigError, match="run.dtype"):
         driver.run(_config(run={"dtype": "float64"}), problem=bowl)
+
+
+def test_without_carry_over_every_level_starts_from_zero(bowl, monkeypatch):
+    starts = []
+    original = driver.learn_level
+
+    def recording(config, problem, level, regions, seeds, **kwargs):
+        starts.append([region.q0.copy() for region in regions])
+        return original(config, problem, level, regions, seeds, **kwargs)
+
+    monkeypatch.setattr(driver, "learn_level", recording)
+    driver.run(_config(aag={"carry_over": False}), problem=bowl)
+    assert len(starts) == 2 and all(not q0.any() for q0 in starts[1])
+    starts.clear()
+    driver.run(_config(), problem=bowl)
+    assert any(q0.any() for q0 in starts[1])  # carried over by default
