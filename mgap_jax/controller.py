@@ -50,6 +50,22 @@ def _locate(tables: ControllerTables, point):
     return region, tables.offset[region] + flat
 
 
+def _greedy_move(tables: ControllerTables, q: jax.Array, point):
+    """One greedy step from ``point``: the next point (unchanged when the move would leave the
+    space) and the status after it (0 going, 1 at a terminal goal, -1 left the space)."""
+    region, vertex = _locate(tables, point)
+    action = jnp.argmax(q[vertex])
+    axis = action // 2
+    direction = 2 * (action % 2) - 1
+    step = jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0)
+    moved = point + step * tables.spacing[region]
+    tol = 1e-6 * jnp.maximum(tables.space_upper - tables.space_lower, 1.0)
+    outside = jnp.any((moved < tables.space_lower - tol) | (moved > tables.space_upper + tol))
+    _, reached = _locate(tables, moved)
+    status = jnp.where(outside, -1, jnp.where(tables.terminal[reached], 1, 0))
+    return jnp.where(outside, point, moved), status
+
+
 def rollout(tables: ControllerTables, q: jax.Array, start, max_steps: int):
     """One greedy rollout from the point ``start``; returns (success, steps, final point)."""
 
@@ -59,17 +75,8 @@ def rollout(tables: ControllerTables, q: jax.Array, start, max_steps: int):
 
     def body(carry):
         point, steps, _ = carry
-        region, vertex = _locate(tables, point)
-        action = jnp.argmax(q[vertex])
-        axis = action // 2
-        direction = 2 * (action % 2) - 1
-        step = jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0)
-        moved = point + step * tables.spacing[region]
-        tol = 1e-6 * jnp.maximum(tables.space_upper - tables.space_lower, 1.0)
-        outside = jnp.any((moved < tables.space_lower - tol) | (moved > tables.space_upper + tol))
-        _, reached = _locate(tables, moved)
-        status = jnp.where(outside, -1, jnp.where(tables.terminal[reached], 1, 0))
-        return jnp.where(outside, point, moved), steps + 1, status
+        point, status = _greedy_move(tables, q, point)
+        return point, steps + 1, status
 
     _, start_vertex = _locate(tables, start)
     status0 = jnp.where(tables.terminal[start_vertex], 1, 0)
@@ -86,18 +93,9 @@ def _path(tables: ControllerTables, q: jax.Array, start, max_steps: int):
 
     def step(carry, _):
         point, status = carry
-        region, vertex = _locate(tables, point)
-        action = jnp.argmax(q[vertex])
-        axis = action // 2
-        direction = 2 * (action % 2) - 1
-        moved = point + jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0) * \
-            tables.spacing[region]
-        tol = 1e-6 * jnp.maximum(tables.space_upper - tables.space_lower, 1.0)
-        outside = jnp.any((moved < tables.space_lower - tol) | (moved > tables.space_upper + tol))
-        _, reached = _locate(tables, moved)
-        new_status = jnp.where(outside, -1, jnp.where(tables.terminal[reached], 1, 0))
+        moved, new_status = _greedy_move(tables, q, point)
         going = status == 0
-        point = jnp.where(going & ~outside, moved, point)
+        point = jnp.where(going, moved, point)
         status = jnp.where(going, new_status, status)
         return (point, status), (point, status)
 

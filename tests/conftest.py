@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 
+from mgap_jax import config as config_module
 from mgap_jax.problem import Goal, GridProblem
 
 # The command's persistent compilation cache stays off in tests (cli.main runs in-process here
@@ -48,3 +49,18 @@ def x64():
     jax.config.update("jax_enable_x64", True)
     yield
     jax.config.update("jax_enable_x64", previous)
+
+
+def bowl_config(**sections):
+    """A small configuration for the bowl problem (2 levels, gf 0.5, PC every 100 episodes);
+    ``sections`` update its sections' keys."""
+    base = {
+        "problem": {"name": "bowl"},
+        "learning": {"epsilon_start": 1.0, "epsilon_end": 0.2, "epsilon_episodes": 300},
+        "aag": {"levels": 2, "gf": 0.5},
+        "pc": {"every": 100, "rollouts": 200},
+        "budget": {"episodes": 600},
+    }
+    for key, values in sections.items():
+        base.setdefault(key, {}).update(values)
+    return config_module.from_dict(base)

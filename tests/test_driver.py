@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import bowl_config
 
 from mgap_jax import config as config_module
 from mgap_jax import driver, presets, results
@@ -11,16 +12,7 @@ from mgap_jax.grids import Grid
 
 
 def _config(**sections):
-    base = {
-        "problem": {"name": "bowl"},
-        "learning": {"epsilon_start": 1.0, "epsilon_end": 0.2, "epsilon_episodes": 300},
-        "aag": {"levels": 2, "gf": 0.5},
-        "pc": {"every": 100, "rollouts": 200},
-        "budget": {"episodes": 600},
-    }
-    for key, values in sections.items():
-        base.setdefault(key, {}).update(values)
-    return config_module.from_dict(base)
+    return bowl_config(**sections)
 
 
 def test_pc_stops_only_when_both_criteria_hold(bowl):

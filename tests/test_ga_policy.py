@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import bowl_config
 
 from mgap_jax import basis, controller, driver, results
 from mgap_jax import config as config_module
@@ -12,17 +13,11 @@ from mgap_jax.grids import Grid
 
 
 def _config(**sections):
-    base = {
-        "problem": {"name": "bowl"},
-        "learning": {"epsilon_start": 1.0, "epsilon_end": 0.2, "epsilon_episodes": 300},
-        "aag": {"levels": 2, "gf": 0.5},
-        "pc": {"every": 100, "rollouts": 200},
-        "ga": {"enabled": True},
-        "budget": {"episodes": 400},
-    }
+    """The bowl configuration with the GA on and a budget of 400 episodes."""
+    merged = {"ga": {"enabled": True}, "budget": {"episodes": 400}}
     for key, values in sections.items():
-        base.setdefault(key, {}).update(values)
-    return config_module.from_dict(base)
+        merged[key] = {**merged.get(key, {}), **values}
+    return bowl_config(**merged)
 
 
 def _padded(q_regions, n_vertices):
