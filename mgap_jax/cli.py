@@ -59,6 +59,8 @@ def _run(args) -> int:
         config = config.replace(budget={"episodes": args.episodes})
     out = Path(args.out) if args.out else _default_out(config.name or "run")
     results.check_target(out, args.force)
+    if config.study.enabled:
+        return _run_study(config, out, args)
     problem = driver.build_problem(config)
     bar = _Bar(args.quiet)
     try:
@@ -69,6 +71,21 @@ def _run(args) -> int:
     if not args.quiet:
         print(report.text_table(result))
         print(f"run directory: {path}")
+    return 0
+
+
+def _run_study(config, out: Path, args) -> int:
+    from mgap_jax import study
+
+    bar = _Bar(args.quiet)
+    try:
+        result = study.run(config, progress=bar)
+    finally:
+        bar.close()
+    path = study.save(result, out, force=args.force, figures=not args.no_figures)
+    if not args.quiet:
+        print(study.text_table(study.summary(result)))
+        print(f"study directory: {path}")
     return 0
 
 
@@ -86,12 +103,17 @@ def _list(args) -> int:
 
 
 def _plot(args) -> int:
-    from mgap_jax import plots, results
+    from mgap_jax import plots, results, study
 
-    result = results.load(args.run_dir)
     out = Path(args.out) if args.out else Path(args.run_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    names = plots.draw_all(result, out)
+    if study.is_study(args.run_dir):
+        data, saved = study.load(args.run_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        names = study.draw_all(data, saved, out)
+    else:
+        result = results.load(args.run_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        names = plots.draw_all(result, out)
     if not args.quiet:
         for name in names:
             print(out / name)

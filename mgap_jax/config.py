@@ -243,6 +243,41 @@ class RunConfig:
     final_rollouts: int = field(
         default=1000, metadata=check(lambda v: v >= 1, "a positive integer")
     )
+    q_snapshots: tuple[int, ...] = field(
+        default=(), metadata=check(lambda v: all(n >= 1 for n in v),
+                                   "episode counts >= 1 (multiples of pc.every)")
+    )
+
+
+def _tables(v) -> bool:
+    return all(isinstance(item, Mapping) for item in v)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Variants of one Q-learning problem learned side by side in one batch (Ch. VIII.1.b-c).
+
+    ``problem`` lists ``[problem]`` changes that keep the number of states (spacing, goal, ...)
+    and ``learning`` lists changes of the batched learning scalars (alpha, gamma, gamma_start,
+    epsilon_start, epsilon_end, boundary_reward, goal_reward); each entry may have a ``name``.
+    Every learning variant runs on every problem variant for every seed. ``series`` names problem
+    variants whose greedy controllers are then commanded one after another, ``series_steps``
+    decisions each, from each of ``series_starts`` (Table XXIV, XXV).
+    """
+
+    problem: tuple[Any, ...] = field(
+        default=(), metadata=check(_tables, "a list of tables of [problem] keys")
+    )
+    learning: tuple[Any, ...] = field(
+        default=(), metadata=check(_tables, "a list of tables of [learning] keys")
+    )
+    series: tuple[str, ...] = ()
+    series_steps: int = field(default=50, metadata=check(lambda v: v >= 1, "a positive integer"))
+    series_starts: tuple[tuple[float, ...], ...] = ()
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.problem or self.learning)
 
 
 @dataclass(frozen=True)
@@ -256,6 +291,7 @@ class Config:
     ga: GAConfig = GAConfig()
     budget: BudgetConfig = BudgetConfig()
     run: RunConfig = RunConfig()
+    study: StudyConfig = StudyConfig()
     name: str = ""
     description: str = ""
 
@@ -288,6 +324,7 @@ _SECTIONS = {
     "ga": GAConfig,
     "budget": BudgetConfig,
     "run": RunConfig,
+    "study": StudyConfig,
 }
 
 
@@ -313,6 +350,11 @@ def from_dict(data: Mapping[str, Any]) -> Config:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: expected a table of keys, got {value!r}")
         sections[key] = from_mapping(cls, value, key)
+    every = sections["pc"].every
+    for count in sections["run"].q_snapshots:
+        if count % every:
+            raise ConfigError(f"run.q_snapshots: expected multiples of pc.every ({every}), "
+                              f"got {count}")
     return Config(problem=dict(problem), **texts, **sections)
 
 
@@ -323,6 +365,8 @@ def to_dict(config: Config) -> dict[str, Any]:
         "problem": _plain(dict(config.problem)),
     }
     for key in _SECTIONS:
+        if key == "study" and not config.study.enabled:
+            continue  # an ordinary run has no [study] table
         out[key] = to_mapping(getattr(config, key))
     return out
 
@@ -353,6 +397,8 @@ def _toml_value(value) -> str:
         return f'"{escaped}"'
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):  # an inline table
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"cannot write {value!r} to TOML")
 
 

@@ -19,7 +19,7 @@ can be plugged in the same way.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -182,24 +182,45 @@ def _keys(seeds: Sequence[int], *path: int):
     return _fold_path(jnp.asarray(seeds, jnp.uint32), jnp.asarray(path, jnp.uint32))
 
 
-def _item_keys(seeds, level: int, n_regions: int, pause: int, purpose: int):
-    """``(B, R)`` keys of one pause of one level (``purpose``: 0 learning, 1 rollouts)."""
+def _item_keys(seeds, level: int, regions: int | Sequence[int], pause: int, purpose: int):
+    """``(B, R)`` keys of one pause of one level (``purpose``: 0 learning, 1 rollouts);
+    ``regions`` is the region count or the index each region's keys are folded with."""
+    indices = range(regions) if isinstance(regions, int) else regions
     return jnp.stack(
-        [_keys(seeds, level, region, pause, purpose) for region in range(n_regions)], axis=1
+        [_keys(seeds, level, region, pause, purpose) for region in indices], axis=1
     )
 
 
 def learn_level(config: Config, problem: GridProblem, level: int, regions: list[_Region],
                 seeds: Sequence[int], *, policy_source: PolicySource | None = None,
-                progress: Progress | None = None) -> list[RegionRecord]:
-    """Learn every region of one level for every run; returns one record per region."""
+                progress: Progress | None = None,
+                params: Mapping[str, np.ndarray] | None = None,
+                key_regions: Sequence[int] | None = None) -> list[RegionRecord]:
+    """Learn every region of one level for every run; returns one record per region.
+
+    ``params`` replaces fields of :class:`~mgap_jax.qlearning.LearnParams` per item: arrays
+    broadcastable to ``(runs, regions)`` (a study's learning variants along the runs, its
+    problem variants' goal values along the regions); the rest come from ``config``.
+    ``key_regions`` gives the index each region's random keys are folded with (by default its
+    position): a study passes zeros so that every variant draws what a run of its own would.
+    """
+    key_index = list(range(len(regions))) if key_regions is None else list(key_regions)
     dtype = _dtype(config)
     n_runs, n_regions = len(seeds), len(regions)
     n_actions = 2 * problem.ndim
     n_vertices = _bucket(max(r.grid.size for r in regions))
     tables = _region_tables(regions, n_vertices, dtype)
     spec = _learn_spec(config, problem)
-    params = _learn_params(config, problem, level, regions, n_runs, dtype)
+    base = _learn_params(config, problem, level, regions, n_runs, dtype)
+    if params:
+        unknown = sorted(set(params) - set(ql.LearnParams._fields))
+        if unknown:
+            raise ValueError(f"params: unknown learning parameter {unknown[0]!r}")
+        base = base._replace(**{
+            k: jnp.asarray(np.broadcast_to(v, (n_runs, n_regions)), getattr(base, k).dtype)
+            for k, v in params.items()
+        })
+    params = base
 
     q0 = np.zeros((n_runs, n_regions, n_vertices, n_actions))
     for r, region in enumerate(regions):
@@ -222,10 +243,13 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     if progress is not None:
         progress.level(level, n_regions, budget * n_regions * n_runs)
 
+    snapshot_counts = tuple(sorted(set(config.run.q_snapshots)))
+    snapshots = np.full((len(snapshot_counts), n_runs, n_regions, n_vertices, n_actions), np.nan,
+                        np.float32)
     pause = 0
     while active.any():
         target = np.where(active, np.minimum(episodes + every, budget), episodes)
-        keys = _item_keys(seeds, level, n_regions, pause, 0)
+        keys = _item_keys(seeds, level, key_index, pause, 0)
         state = ql.learn_batch(spec, tables, params, state, keys, jnp.asarray(target, jnp.int32))
         q_for_policy = state.q
         if policy_source is not None:
@@ -239,9 +263,14 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
             )
         evaluation = pc.evaluate_batch(
             tables, q_for_policy, previous, params.max_steps,
-            _item_keys(seeds, level, n_regions, pause, 1), config.pc.rollouts,
+            _item_keys(seeds, level, key_index, pause, 1), config.pc.rollouts,
         )
         new_episodes = np.asarray(state.episodes)
+        if snapshot_counts:
+            q_now = np.asarray(state.q)
+            for s, count in enumerate(snapshot_counts):
+                hit = active & (new_episodes == count)
+                snapshots[s][hit] = q_now[hit]
         success = np.asarray(evaluation.success, np.float64)
         change = np.asarray(evaluation.policy_change, np.float64)
         history.append(
@@ -301,6 +330,8 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                 history_policy_change=hist_change[:, :, r],
                 max_steps=_max_steps(config, region.grid),
                 q_approx=None if approximation is None else approximation.q_regions[r],
+                q_snapshots=snapshots[:, :, r, :size] if snapshot_counts else None,
+                snapshot_episodes=snapshot_counts,
             )
         )
     return records

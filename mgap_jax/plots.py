@@ -673,6 +673,46 @@ def draw_airfoil_episode(result, path: str | Path, problem=None) -> Path:
     return _save(airfoil_episode_figure(result, problem), path)
 
 
+def q_evolution_figure(result, run: int = 0, action: int | None = None) -> Figure:
+    """Fig. 28, 32, 36: the level-1 action values of one action (by default ``+h`` along the
+    last state, an increase in camber for the airfoil) as surfaces at the episode counts of
+    ``run.q_snapshots``."""
+    _require_2d(result, "the action-value surfaces")
+    region = result.levels[0].regions[0]
+    if region.q_snapshots is None:
+        raise ValueError("run.q_snapshots: the run kept no action-value snapshots")
+    counts = list(region.snapshot_episodes)
+    action = 2 * (_ndim(result) - 1) + 1 if action is None else action
+    grid = region.grid
+    x = grid.lower[0] + grid.spacing[0] * np.arange(grid.shape[0])
+    y = grid.lower[1] + grid.spacing[1] * np.arange(grid.shape[1])
+    xx, yy = np.meshgrid(x, y, indexing="ij")
+    columns = 2 if len(counts) == 4 else min(len(counts), 3)
+    rows = -(-len(counts) // columns)
+    figure = _new_figure((4.6 * columns, 3.9 * rows))
+    values = region.q_snapshots[:, run, :, action]
+    finite = values[np.isfinite(values)]
+    low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    for i, count in enumerate(counts):
+        ax = figure.add_subplot(rows, columns, i + 1, projection="3d")
+        surface = values[i].reshape(grid.shape)
+        ax.plot_surface(xx, yy, surface, cmap="viridis", vmin=low, vmax=high, linewidth=0,
+                        antialiased=False, rstride=1, cstride=1)
+        ax.set_zlim(low, high if high > low else low + 1.0)
+        ax.set_title(f"{count} episodes", fontsize=9)
+        ax.set_xlabel(_state_name(result, 0), fontsize=8)
+        ax.set_ylabel(_state_name(result, 1), fontsize=8)
+        ax.tick_params(labelsize=7)
+    label = action_labels(result)[action]
+    note = _runs_note(result, run)
+    figure.suptitle(_title(result, f"Q(s, {label}) as learning goes on ({note})"))
+    return figure
+
+
+def draw_q_evolution(result, path: str | Path, run: int = 0) -> Path:
+    return _save(q_evolution_figure(result, run), path)
+
+
 _DRAWERS: dict[str, Callable] = {
     "success.png": draw_success,
     "policy_change.png": draw_policy_change,
@@ -681,6 +721,7 @@ _DRAWERS: dict[str, Callable] = {
     "visits.png": draw_visits,
     "updraft_field.png": draw_updraft_field,
     "airfoil_episode.png": draw_airfoil_episode,
+    "q_evolution.png": draw_q_evolution,
 }
 
 
@@ -690,6 +731,8 @@ def figure_names(result) -> list[str]:
     names = ["success.png", "policy_change.png"]
     if ndim == 2:
         names += ["value.png", "policy.png"]
+        if result.levels[0].regions[0].q_snapshots is not None:
+            names.append("q_evolution.png")
     if ndim >= 2:
         names.append("visits.png")
     if result.problem.get("name") == "thermal":

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from mgap_jax import reference
 from mgap_jax import results as results_module
 
 
@@ -114,6 +115,8 @@ def markdown(result: results_module.Result, figures: Sequence[str] = ()) -> str:
     lines.append("")
     lines.extend(f"- {line}" for line in _totals(result))
     lines.append("")
+    lines.extend(reference.markdown_lines(summary.get("dissertation"),
+                                          result.problem.get("state_units", ())))
     if figures:
         lines.append("## Figures")
         lines.append("")

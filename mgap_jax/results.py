@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from mgap_jax import basis
+from mgap_jax import basis, reference
 from mgap_jax import config as config_module
 from mgap_jax.grids import Grid, single_resolution_vertex_count, vertex_count
 
@@ -67,6 +67,8 @@ class RegionRecord:
     max_steps: int
     q_approx: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    q_snapshots: np.ndarray | None = None  # (S, B, V, 2N) at ``snapshot_episodes``
+    snapshot_episodes: tuple[int, ...] = ()
 
 
 @dataclass
@@ -218,6 +220,29 @@ def summary(result: Result) -> dict[str, Any]:
         out["median"] = {k: float(np.median([r[k] for r in runs])) for k in keys}
         out["range"] = {k: [float(min(r[k] for r in runs)), float(max(r[k] for r in runs))]
                         for k in keys}
+    comparison = reference.compare(out)
+    if comparison is not None:
+        if "regions" in comparison:  # where the regions came from: the pseudo-goals
+            comparison["pseudo_goals"] = _pseudo_goal_spans(result)
+        out["dissertation"] = comparison
+    return out
+
+
+def _pseudo_goal_spans(result: Result) -> dict[str, dict[str, list[list[float]]]]:
+    """Per level that was refined, the intervals of each state where its pseudo-goals lie."""
+    names = result.problem.get("state_names") or [f"x{i}" for i in range(len(
+        result.levels[0].spacing))]
+    out = {}
+    for level in result.levels[:-1]:
+        per_axis: dict[str, list[list[float]]] = {}
+        for axis, name in enumerate(names):
+            values, mask = [], []
+            for region in level.regions:
+                points = region.grid.vertices()[:, axis]
+                values.extend(points.tolist())
+                mask.extend(np.asarray(region.goal).tolist())
+            per_axis[name] = reference.spans(values, mask, level.spacing[axis])
+        out[str(level.level)] = per_axis
     return out
 
 
@@ -236,6 +261,9 @@ def _arrays(result: Result) -> dict[str, np.ndarray]:
         out[f"{tag}_history_policy_change"] = region.history_policy_change
         if region.q_approx is not None:
             out[f"{tag}_q_approx"] = region.q_approx
+        if region.q_snapshots is not None:
+            out[f"{tag}_q_snapshots"] = region.q_snapshots
+            out[f"{tag}_snapshot_episodes"] = np.asarray(region.snapshot_episodes)
     for level in result.levels:
         fit = level.approximation
         if fit is None:
@@ -389,6 +417,9 @@ def load(directory: str | Path) -> Result:
                     history_policy_change=arrays[f"{tag}_history_policy_change"],
                     max_steps=int(roi.get("max_steps", 0)),
                     q_approx=arrays[f"{tag}_q_approx"] if f"{tag}_q_approx" in arrays else None,
+                    q_snapshots=arrays.get(f"{tag}_q_snapshots"),
+                    snapshot_episodes=tuple(int(c) for c in arrays.get(
+                        f"{tag}_snapshot_episodes", ())),
                 )
             )
         levels.append(

@@ -115,3 +115,37 @@ def test_the_command_keeps_a_persistent_compilation_cache(tmp_path, monkeypatch)
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
     finally:
         jax.config.update("jax_compilation_cache_dir", previous)
+
+
+STUDY = BASE + """spacing = [50.0, 50.0]
+[aag]
+enabled = false
+[pc]
+enabled = false
+every = 100
+rollouts = 100
+[budget]
+episodes = 200
+[study]
+problem = [{name = "h = 50", spacing = [50.0, 50.0]}, {name = "h = 100", spacing = [100.0, 100.0]}]
+learning = [{name = "random"}, {name = "annealed", epsilon_end = 0.1}]
+"""
+
+
+def test_a_study_runs_as_one_command_and_replots(tmp_path, capsys):
+    out = tmp_path / "study"
+    assert cli.main(["run", _write(tmp_path, STUDY), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "h = 100" in printed and "annealed" in printed
+    data = json.loads((out / "study.json").read_text())
+    assert [v["name"] for v in data["problem_variants"]] == ["h = 50", "h = 100"]
+    assert len(data["results"]) == 4
+    assert {"success_by_problem.png", "success_by_learning.png", "values.png"} <= {
+        p.name for p in out.iterdir()}
+    (out / "values.png").unlink()
+    assert cli.main(["plot", str(out), "--quiet"]) == 0
+    assert (out / "values.png").is_file()
+    bad = STUDY.replace('{name = "random"}', '{name = "random", epsilon_episodes = 5}')
+    assert "study.learning[0].epsilon_episodes" in _error(
+        capsys, ["run", _write(tmp_path, bad, "bad.toml"), "--out", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists()

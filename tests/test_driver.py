@@ -8,6 +8,7 @@ from conftest import bowl_config
 
 from mgap_jax import config as config_module
 from mgap_jax import driver, presets, results
+from mgap_jax.config import ConfigError
 from mgap_jax.grids import Grid
 
 
@@ -172,3 +173,26 @@ def test_without_carry_over_every_level_starts_from_zero(bowl, monkeypatch):
     starts.clear()
     driver.run(_config(), problem=bowl)
     assert any(q0.any() for q0 in starts[1])  # carried over by default
+
+
+def test_q_snapshots_are_the_tables_at_those_episode_counts(bowl, tmp_path):
+    config = bowl_config(aag={"enabled": False}, pc={"enabled": False, "every": 100},
+                         budget={"episodes": 300}, run={"seeds": 2, "q_snapshots": [100, 300]})
+    result = driver.run(config, problem=bowl)
+    region = result.levels[0].regions[0]
+    snapshots = region.q_snapshots
+    assert snapshots.shape == (2, 2) + region.q.shape[1:]
+    np.testing.assert_array_equal(snapshots[1], region.q)  # the last one is the final table
+    shorter = driver.run(config.replace(budget={"episodes": 100}), problem=bowl)
+    np.testing.assert_array_equal(snapshots[0], shorter.levels[0].regions[0].q)
+    results.save(result, tmp_path / "run")
+    again = results.load(tmp_path / "run").levels[0].regions[0]
+    np.testing.assert_array_equal(again.q_snapshots, snapshots)
+    assert again.snapshot_episodes == (100, 300)
+    assert "q_snapshots" not in (tmp_path / "run" / "summary.json").read_text()
+    assert (tmp_path / "run" / "q_evolution.png").is_file()
+
+
+def test_q_snapshots_must_fall_on_a_pause():
+    with pytest.raises(ConfigError, match=r"run.q_snapshots: expected multiples of pc.every"):
+        bowl_config(pc={"every": 100}, run={"q_snapshots": [150]})
