@@ -9,10 +9,15 @@ Workload: 160 panels; the thickness x camber grid of the morphing-airfoil proble
 the location of maximum camber 0.4 and alpha = 0 deg (the AAG case of SPEC-ENVS Sec. 6.2); the
 standard open trailing edge. ``--quick`` uses the spacings 0.2 x 0.1 (41 x 51 = 2,091).
 
-Ours: one ``panel2d.coefficients`` call over the whole grid (chunks of 1,024 airfoils through
-one compiled core), in the package's default float32, cl/cd/cm only (``with_cp=False``, as a
-level's coefficient table needs). A first call includes compilation (``first_call_seconds``);
-the rate is from the median of several further calls. ``peak_rss_mb`` is the process's peak
+Ours: one ``panel2d.coefficients`` call over the whole grid (chunks of 128 airfoils through one
+compiled core), in the package's default float32, cl/cd/cm only (``with_cp=False``, as a
+level's coefficient table needs), with its default solver (``refine``: iterative refinement
+around one factorisation per 128 neighbouring sections). The same call with ``solver="direct"``
+(one factorisation per section) is timed in the same run (``ours_direct``). A first call
+includes compilation (``first_call_seconds``); the rate is from the median of several further
+calls. Each repetition times ours, then the baselines, then our direct solver, one after the
+other, so that the shared machine's changing load reaches both sides of the ratio alike
+(``ratio_per_repetition``). ``peak_rss_mb`` is the process's peak
 resident memory after our side has run and before the baseline starts.
 
 Baseline: the same method for one airfoil at a time in NumPy float64 (the section's nodes, the
@@ -55,15 +60,16 @@ RESULTS = Path(__file__).resolve().parent / "results" / "panel2d.json"
 N_PANELS = 160
 LOCATION = 0.4
 ALPHA_DEG = 0.0
-CHUNK = 1024
+CHUNK = 128
 NOTES = (
-    "CPU only (no accelerator was lent to this task). Both sides are bound by the O(n^3) LU "
-    "factorisation of a 160 x 160 matrix per airfoil, done by LAPACK on both: our batched "
-    "float32 sgetrf takes about 150 us per airfoil on this machine, about 40 % of our time, "
-    "while the NumPy baseline's float64 dgesv takes about 300-400 us of its ~1.1 ms. Batching "
-    "and compilation remove the per-airfoil Python/NumPy overhead and speed up the matrix "
-    "build (one arctan2 as a float32 polynomial) but cannot make the factorisation itself "
-    "faster, so the ratio stays near 3 here, below the 10x target. The machine has 2 cores "
+    "CPU only (no accelerator was lent to this task). With one LU factorisation of a 160 x 160 "
+    "matrix per airfoil both sides are bound by LAPACK (our batched float32 sgetrf about "
+    "150-250 us per airfoil, the baseline's float64 dgesv about 300-400 us of its ~1.1 ms): "
+    "ours_direct. The default solver factorises one section in 128 and refines its neighbours' "
+    "solutions around it (two or three steps of a matrix product and two triangular solves), "
+    "which removes most of the factorisation cost; what remains is the matrix build (about "
+    "90 us per airfoil: 25,600 influence coefficients, each an arctan2 as a float32 "
+    "polynomial) and the refinement's products. The machine has 2 cores "
     "shared with other work (see load_average), so rates vary by 10-20 % between runs. "
     "float32: the right-hand side is measured from the trailing edge (the systems' smallest "
     "singular vector, the circulation, lives on the trailing-edge equations), which keeps cl "
@@ -173,27 +179,13 @@ def time_baseline(sections: np.ndarray, influence, repetitions: int) -> dict:
 # --------------------------------------------------------------------------- ours
 
 
-def ours(thickness: np.ndarray, camber: np.ndarray) -> panel2d.Coefficients:
+def ours(thickness: np.ndarray, camber: np.ndarray, solver: str = "refine"
+         ) -> panel2d.Coefficients:
     dtype = thickness.dtype.type
     out = panel2d.coefficients(thickness, camber, dtype(LOCATION), dtype(ALPHA_DEG), N_PANELS,
-                               chunk=CHUNK, with_cp=False)
+                               chunk=CHUNK, with_cp=False, solver=solver)
     jax.block_until_ready(out)
     return out
-
-
-def time_ours(thickness: np.ndarray, camber: np.ndarray, repetitions: int) -> dict:
-    began = time.perf_counter()
-    out = ours(thickness, camber)
-    first = time.perf_counter() - began
-    seconds = []
-    for _ in range(repetitions):
-        began = time.perf_counter()
-        out = ours(thickness, camber)
-        seconds.append(time.perf_counter() - began)
-    count = int(np.asarray(out.cl).size)
-    median = statistics.median(seconds)
-    return dict(first_call_seconds=first, seconds_all=seconds, seconds=median, airfoils=count,
-                airfoils_per_second=count / median, result=out)
 
 
 def differences(ours_values: dict, baseline: dict) -> dict:
@@ -226,24 +218,50 @@ def main(argv=None) -> dict:
     m32 = camber.astype(np.float32)[None, :]
     naca.validate(t32, m32, LOCATION, N_PANELS)
 
-    # ours, float32
-    mine = time_ours(t32, m32, repetitions)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-    grid = mine.pop("result")
-    print(f"ours: {mine['airfoils']} airfoils, median {mine['seconds']:.2f} s "
-          f"(first call {mine['first_call_seconds']:.2f} s), "
-          f"{mine['airfoils_per_second']:.0f} airfoils/s", file=sys.stderr)
-
-    # baseline on a random subset
+    # Ours and the baselines, interleaved: each repetition times ours over the grid, then the
+    # baselines over the subset, then our direct solver, so that a change of the machine's load
+    # reaches both sides of the ratio alike.
     rng = np.random.default_rng(0)
     flat = rng.choice(thickness.size * camber.size, size=min(subset_size,
                       thickness.size * camber.size), replace=False)
     it, im = np.unravel_index(flat, (thickness.size, camber.size))
     sections = np.stack([thickness[it], camber[im]], -1)
-    base = time_baseline(sections, influence_single_atan2, repetitions)
-    base8 = time_baseline(sections, influence_program8, repetitions)
-    print(f"baseline: {base['airfoils_per_second']:.0f} airfoils/s (single atan2), "
-          f"{base8['airfoils_per_second']:.0f} (Program 8 form)", file=sys.stderr)
+    began_first = time.perf_counter()
+    ours(t32, m32)
+    first = time.perf_counter() - began_first
+    began_first = time.perf_counter()
+    ours(t32, m32, "direct")
+    first_direct = time.perf_counter() - began_first
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    refine_s, direct_s, base_s, base8_s, ratios = [], [], [], [], []
+    for rep in range(repetitions):
+        began_rep = time.perf_counter()
+        grid = ours(t32, m32)
+        refine_s.append(time.perf_counter() - began_rep)
+        base = time_baseline(sections, influence_single_atan2, 1)
+        base8 = time_baseline(sections, influence_program8, 1)
+        base_s.append(base["seconds"])
+        base8_s.append(base8["seconds"])
+        began_rep = time.perf_counter()
+        grid_direct = ours(t32, m32, "direct")
+        direct_s.append(time.perf_counter() - began_rep)
+        ratios.append((grid.cl.size / refine_s[-1]) / (len(sections) / base_s[-1]))
+        print(f"repetition {rep + 1}: ours {grid.cl.size / refine_s[-1]:.0f} airfoils/s, "
+              f"baseline {len(sections) / base_s[-1]:.0f}, direct "
+              f"{grid.cl.size / direct_s[-1]:.0f}", file=sys.stderr)
+    count = int(grid.cl.size)
+    mine = dict(first_call_seconds=first, seconds_all=refine_s,
+                seconds=statistics.median(refine_s), airfoils=count,
+                airfoils_per_second=count / statistics.median(refine_s))
+    mine_direct = dict(first_call_seconds=first_direct, seconds_all=direct_s,
+                       seconds=statistics.median(direct_s), airfoils=count,
+                       airfoils_per_second=count / statistics.median(direct_s))
+    base.update(seconds_all=base_s, seconds=statistics.median(base_s),
+                airfoils_per_second=len(sections) / statistics.median(base_s))
+    base8.update(seconds_all=base8_s, seconds=statistics.median(base8_s),
+                 airfoils_per_second=len(sections) / statistics.median(base8_s))
+    solvers_agree = float(np.max(np.abs(np.asarray(grid.cl, np.float64)
+                                        - np.asarray(grid_direct.cl, np.float64))))
     reference = base.pop("results")
     reference8 = base8.pop("results")
     on_subset = {k: np.asarray(getattr(grid, k))[it, im] for k in reference}
@@ -274,6 +292,8 @@ def main(argv=None) -> dict:
         airfoils_per_second=rate,
         baseline_airfoils_per_second=base_rate,
         ratio=rate / base_rate,
+        ratio_per_repetition=ratios,
+        ratio_median_of_repetitions=statistics.median(ratios),
         peak_rss_mb=rss,
         max_abs_cl_difference=max_cl,
         targets=TARGETS,
@@ -287,9 +307,13 @@ def main(argv=None) -> dict:
         ),
         ratio_vs_program8_baseline=rate / base8["airfoils_per_second"],
         notes=NOTES,
-        ours=dict(mine, dtype="float32", with_cp=False, chunk=CHUNK,
+        ours=dict(mine, dtype="float32", with_cp=False, chunk=CHUNK, solver="refine",
                   note="one panel2d.coefficients call over the grid, compilation excluded "
                        "(first_call_seconds includes it); median of the repetitions"),
+        ours_direct=dict(mine_direct, dtype="float32", with_cp=False, chunk=CHUNK,
+                         solver="direct", ratio=mine_direct["airfoils_per_second"] / base_rate,
+                         max_abs_cl_difference_to_refine=solvers_agree,
+                         note="the same call with one factorisation per section"),
         baseline=dict(base, variant="single_atan2", dtype="float64",
                       note="NumPy, one airfoil at a time: nodes, influence by broadcasting "
                            "(one arctan2 per coefficient, as ours), numpy.linalg.solve, "
@@ -325,6 +349,8 @@ def main(argv=None) -> dict:
 
     print(f"{'':28} {'airfoils/s':>11} {'x baseline':>10}")
     print(f"{'ours (float32, batched)':28} {rate:11.0f} {rate / base_rate:10.1f}")
+    direct_rate = mine_direct["airfoils_per_second"]
+    print(f"{'ours (direct solver)':28} {direct_rate:11.0f} {direct_rate / base_rate:10.1f}")
     print(f"{'baseline (NumPy, 1 atan2)':28} {base_rate:11.0f} {1.0:10.1f}")
     print(f"{'baseline (NumPy, Program 8)':28} {base8['airfoils_per_second']:11.0f} "
           f"{base8['airfoils_per_second'] / base_rate:10.1f}")

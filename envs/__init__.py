@@ -8,14 +8,17 @@ builds it from its configuration table.
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from . import airfoil, thermal
+from . import airfoil, pendulum, thermal
 
 PROBLEMS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "airfoil": airfoil.build,
+    "pendulum": pendulum.build,
     "thermal": thermal.build,
 }
 
 DESCRIPTIONS = {
     "airfoil": "the morphing airfoil: NACA 4-digit shape to meet lift/drag/moment goals (Ch. VIII)",
+    "pendulum": "the inverted pendulum on a cart: quantized Q-learning of a balancing "
+    "controller (Ch. VII)",
     "thermal": "thermal location for autonomous soaring in Allen's updraft field (Ch. X)",
 }

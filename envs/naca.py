@@ -244,7 +244,7 @@ def _first(arr: np.ndarray, bad: np.ndarray) -> str:
     """A short description of the first offending value(s)."""
     values = np.asarray(arr)[np.asarray(bad)]
     count = values.size
-    text = f"{values.flat[0]!r}" if count else "?"
+    text = f"{float(values.flat[0]):g}" if count else "?"
     return text if count <= 1 else f"{text} (and {count - 1} more)"
 
 

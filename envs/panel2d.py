@@ -60,9 +60,13 @@ the equations of the few panels at the trailing edge, where ``x`` is close to 1 
 small and exact there, and float32 cl agrees with float64 to a few 1e-6 (160 panels). Because
 the matrix does not depend on ``alpha``, each airfoil is solved once for the two right-hand sides
 of the freestream along ``x`` and along ``z``, and ``mu(alpha) = cos(alpha) mu_x + sin(alpha)
-mu_z``; many angles of one airfoil cost one factorisation. The batched systems are solved with
-``jnp.linalg.solve`` (LAPACK ``getrf``/``trsm`` on the CPU, with partial pivoting, which picks
-no row exchanges for these diagonally heavy matrices).
+mu_z``; many angles of one airfoil cost one factorisation. Two solvers: ``"direct"`` solves
+each system with ``jnp.linalg.solve`` (LAPACK ``getrf``/``trsm`` on the CPU, with partial
+pivoting, which picks no row exchanges for these diagonally heavy matrices); ``"refine"`` (the
+default of :func:`coefficients`) sorts the sections so that neighbours are alike, factorises one
+matrix in 128 and refines the others' solutions around it (``mu <- mu + M (rhs - A mu)``), which
+settles to round-off in two or three steps for neighbouring grid sections, and hands any section
+that does not settle to the direct solver.
 
 Outside the body the total potential is ``-mu`` (plus a constant), so the tangential velocity
 is the derivative of the doublet strength along the surface. As in Program 8, ``(mu_{j+1} -
@@ -133,6 +137,12 @@ __all__ = [
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
 _MIN_CHUNK = 8
+# The refinement solver (_solve_refined): systems per shared inverse, most steps, and the
+# relative update at which a system counts as converged.
+_GROUP = 128
+_REFINE_STEPS = 12
+_REFINE_TOL = {"float32": 3e-5, "float64": 1e-12}
+SOLVERS = ("refine", "direct")
 
 
 class Coefficients(NamedTuple):
@@ -242,8 +252,67 @@ def _atan2(y: jax.Array, x: jax.Array) -> jax.Array:
     return jnp.copysign(p, y)
 
 
-def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coefficients:
-    """Solve a chunk: ``nodes`` ``(C, n + 1, 2)``, ``alpha`` ``(C, K)`` in radians."""
+def _solve_direct(a: jax.Array, rhs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """LU with partial pivoting per system (LAPACK ``getrf`` + ``trsm`` on the CPU)."""
+    return jnp.linalg.solve(a, rhs), jnp.ones(a.shape[0], bool)
+
+
+def _solve_refined(a: jax.Array, rhs: jax.Array, group: int) -> tuple[jax.Array, jax.Array]:
+    """``a mu = rhs`` for a chunk of similar systems: iterative refinement around one inverse.
+
+    The chunk's systems are taken in groups of ``group`` consecutive ones; the inverse ``M`` of
+    each group's first matrix preconditions the others: ``mu <- mu + M (rhs - a mu)`` from
+    ``mu = M rhs``, ``M`` applied through the LU factors of the group's first matrix. For
+    neighbouring sections the error contracts by the spectral radius of ``I - M a``, about
+    1e-3 per 0.3 % of camber and 1e-2 per 0.16 % of thickness at 160 panels, so a few steps
+    reach round-off: a product with ``a`` and two triangular solves per step instead of a
+    factorisation per system. A system has converged once its update is below
+    ``_REFINE_TOL`` relative to the solution: its error is then about that times
+    ``rho / (1 - rho)`` for the contraction ``rho``, in float32 the size of the round-off floor
+    ``cond(a) eps`` (about 1e-5 at 160 panels) that a factorisation has too. Steps stop when
+    every system of the chunk has converged, or after ``_REFINE_STEPS``; systems that do not
+    contract well enough to get there (unlike sections in one group) are reported, and the
+    caller solves them directly.
+    """
+    c, n = a.shape[0], a.shape[-1]
+    k = rhs.shape[-1]
+    q = c // group
+    ga = a.reshape(q, group, n, n)
+    gb = rhs.reshape(q, group, n, k)
+    factors = jax.scipy.linalg.lu_factor(ga[:, 0])
+    tol = _REFINE_TOL[jnp.dtype(a.dtype).name]
+
+    def precondition(r):  # M r for the whole group at once: (n, group k) right-hand sides
+        wide = r.transpose(0, 2, 1, 3).reshape(q, n, group * k)
+        solved = jax.scipy.linalg.lu_solve(factors, wide)
+        return solved.reshape(q, n, group, k).transpose(0, 2, 1, 3)
+
+    def size(dx, x):
+        return (jnp.max(jnp.abs(dx), axis=(-2, -1))
+                / jnp.maximum(jnp.max(jnp.abs(x), axis=(-2, -1)), jnp.finfo(a.dtype).tiny))
+
+    def going(state):
+        _, change, step = state
+        return (step < _REFINE_STEPS) & jnp.any(change > tol)
+
+    def refine(state):
+        x, _, step = state
+        dx = precondition(gb - jnp.einsum("qgij,qgjk->qgik", ga, x))
+        x = x + dx
+        return x, size(dx, x), step + 1
+
+    x0 = precondition(gb)
+    change0 = jnp.full(ga.shape[:2], jnp.inf, a.dtype)
+    x, change, _ = jax.lax.while_loop(going, refine, (x0, change0, jnp.int32(0)))
+    return x.reshape(c, n, k), (change <= tol).reshape(c)
+
+
+def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool,
+                  group: int = 0) -> tuple[Coefficients, jax.Array]:
+    """Solve a chunk: ``nodes`` ``(C, n + 1, 2)``, ``alpha`` ``(C, K)`` in radians.
+
+    ``group`` 0 solves every system directly; otherwise by refinement in groups of that many
+    (:func:`_solve_refined`). Returns the coefficients and which systems converged."""
     x, z = nodes[..., 0], nodes[..., 1]
     xm = 0.5 * (x[..., :-1] + x[..., 1:])
     zm = 0.5 * (z[..., :-1] + z[..., 1:])
@@ -256,7 +325,10 @@ def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coeffici
     # closed contour's rows sum to 1, so a constant only shifts mu by that constant) keeps the
     # right-hand side exact where the lift is decided (module docstring)
     rhs = -jnp.stack([dxt, dzt], axis=-1)
-    mu = jnp.linalg.solve(a, rhs)  # (C, n, 2), LAPACK getrf + trsm on the CPU
+    if group:
+        mu, converged = _solve_refined(a, rhs, group)  # (C, n, 2)
+    else:
+        mu, converged = _solve_direct(a, rhs)
 
     # derivative of mu along the surface at the midpoints (Program 8's differences)
     h = 0.5 * (length[..., :-1] + length[..., 1:])  # (C, n - 1) midpoint-to-midpoint arc
@@ -275,7 +347,7 @@ def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coeffici
     cm_c4 = jnp.sum(cp * ((xm[:, None, :] - 0.25) * ddx_ + zm[:, None, :] * ddz_), axis=-1)
     mu_w = mu[:, -1, :] - mu[:, 0, :]  # (C, 2)
     cl_kj = -2.0 * (ca * mu_w[:, None, 0] + sa * mu_w[:, None, 1])
-    return Coefficients(
+    out = Coefficients(
         cl=cn * ca - cax * sa,
         cd=cn * sa + cax * ca,
         cm_le=cm_le,
@@ -283,18 +355,20 @@ def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coeffici
         cl_kj=cl_kj,
         cp=cp if with_cp else None,
     )
+    return out, converged
 
 
-@partial(jax.jit, static_argnames=("with_cp",))
-def _core_nodes(nodes: jax.Array, alpha: jax.Array, with_cp: bool) -> Coefficients:
-    return _coefficients(nodes, alpha, with_cp)
+@partial(jax.jit, static_argnames=("with_cp", "group"))
+def _core_nodes(nodes: jax.Array, alpha: jax.Array, with_cp: bool,
+                group: int = 0) -> tuple[Coefficients, jax.Array]:
+    return _coefficients(nodes, alpha, with_cp, group)
 
 
-@partial(jax.jit, static_argnames=("n_panels", "closed_te", "with_cp"))
+@partial(jax.jit, static_argnames=("n_panels", "closed_te", "with_cp", "group"))
 def _core_naca(params: jax.Array, alpha: jax.Array, n_panels: int, closed_te: bool,
-               with_cp: bool) -> Coefficients:
+               with_cp: bool, group: int = 0) -> tuple[Coefficients, jax.Array]:
     nodes = naca.coordinates(params[:, 0], params[:, 1], params[:, 2], n_panels, closed_te)
-    return _coefficients(nodes, alpha, with_cp)
+    return _coefficients(nodes, alpha, with_cp, group)
 
 
 # --------------------------------------------------------------------------- batching
@@ -332,30 +406,60 @@ def _chunk_size(chunk: int, airfoils: int, angles: int, n_panels: int) -> int:
     return max(min(_MIN_CHUNK, int(chunk)), 1 << max(airfoils - 1, 0).bit_length())
 
 
+def _pad_rows(v: jax.Array) -> jax.Array:
+    """Pad the leading axis to the next power of two (at least 8) with copies of row 0."""
+    target = max(_MIN_CHUNK, 1 << max(v.shape[0] - 1, 0).bit_length())
+    return jnp.concatenate([v, jnp.repeat(v[:1], target - v.shape[0], axis=0)])
+
+
 def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_panels: int,
-         with_cp: bool) -> Coefficients:
-    """Call ``core(inputs[chunk], alpha[chunk])`` chunk by chunk and reassemble shape ``S``."""
+         with_cp: bool, direct_core=None, order: np.ndarray | None = None) -> Coefficients:
+    """Call ``core(inputs[chunk], alpha[chunk])`` chunk by chunk and reassemble shape ``S``.
+
+    ``core`` returns the coefficients and which systems converged; those that did not are
+    recomputed with ``direct_core`` (``None``: a direct core, nothing to check). ``order``
+    permutes the airfoils for the solve and is undone afterwards. Every chunk is dispatched
+    before any result is read back, so the host's slicing overlaps the device's work."""
     total = inputs.shape[0]
+    host = not isinstance(inputs, jax.core.Tracer) and not isinstance(alpha, jax.core.Tracer)
+    if host:  # slice on the host: a device slice per chunk would compile one program per offset
+        inputs, alpha = np.asarray(inputs), np.asarray(alpha)
+    if order is not None:  # similar sections next to each other, for the refinement
+        inputs, alpha = inputs[order], alpha[order]
     if total == 0 or plan.angles == 0:  # an empty batch
         empty = jnp.zeros(plan.shape, alpha.dtype)
         cp = jnp.zeros(plan.shape + (n_panels,), alpha.dtype) if with_cp else None
         return Coefficients(empty, empty, empty, empty, empty, cp)
-    pieces = []
-    for start in range(0, total, size):
+    xp = np if host else jnp
+    launched = []
+    for start in range(0, total, size):  # dispatch every chunk first
         stop = min(start + size, total)
         x, a = inputs[start:stop], alpha[start:stop]
         pad = size - (stop - start)
         if pad:  # copies of a real airfoil: a zero geometry would make a singular matrix
-            x = jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)])
-            a = jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)])
-        out = core(x, a)
-        if pad:
-            out = jax.tree_util.tree_map(lambda v, k=stop - start: v[:k], out)
+            x = xp.concatenate([x, xp.repeat(x[:1], pad, axis=0)])
+            a = xp.concatenate([a, xp.repeat(a[:1], pad, axis=0)])
+        launched.append((stop - start, x, a, *core(x, a)))
+    pieces = []
+    for count, x, a, out, converged in launched:  # then collect, in order
+        if count < size:
+            out = jax.tree_util.tree_map(lambda v, k=count: v[:k], out)
+            converged = converged[:count]
+        failed = np.zeros(0, int) if direct_core is None else np.flatnonzero(
+            ~np.asarray(converged))
+        if failed.size:  # systems the refinement did not settle: solve them directly
+            direct, _ = direct_core(_pad_rows(x[failed]), _pad_rows(a[failed]))
+            index = jnp.asarray(failed)
+            out = jax.tree_util.tree_map(
+                lambda v, d, i=index, k=failed.size: v.at[i].set(d[:k]), out, direct)
         pieces.append(out)
     if len(pieces) == 1:
         joined = pieces[0]
     else:
         joined = jax.tree_util.tree_map(lambda *vs: jnp.concatenate(vs), *pieces)
+    if order is not None:
+        undo = jnp.asarray(np.argsort(order))
+        joined = jax.tree_util.tree_map(lambda v: v[undo], joined)
 
     shape, perm = plan.shape, plan.perm
     inverse = tuple(int(i) for i in np.argsort(perm))
@@ -391,8 +495,8 @@ def influence_matrix(nodes: ArrayLike) -> jax.Array:
     return _influence(nodes)[0]
 
 
-def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 1024,
-          with_cp: bool = True) -> Coefficients:
+def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 128,
+          with_cp: bool = True, solver: str = "direct") -> Coefficients:
     """Panel solution of arbitrary airfoils given by their nodes.
 
     Parameters
@@ -408,6 +512,11 @@ def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 1024,
     with_cp : bool
         Whether to return the midpoint pressure coefficients (``False`` saves
         ``S * n`` entries of memory).
+    solver : str
+        ``"direct"`` (an LU per airfoil; the default here, where nothing is known about how
+        alike the airfoils are, and traceable under ``jax.jit``) or ``"refine"`` (refinement
+        around one inverse per group of consecutive airfoils, for batches of similar ones; see
+        :func:`coefficients`).
 
     Returns
     -------
@@ -423,14 +532,23 @@ def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 1024,
     n = nodes.shape[-2] - 1
     flat = nodes.astype(dtype).reshape((plan.airfoils,) + nodes.shape[-2:])
     size = _chunk_size(chunk, plan.airfoils, plan.angles, n)
-    core = partial(_core_nodes, with_cp=with_cp)
-    return _run(core, flat, _alpha_radians(alpha_deg, plan, dtype), size, plan, n, with_cp)
+    group = _group(solver, size)
+    core = partial(_core_nodes, with_cp=with_cp, group=group)
+    direct = partial(_core_nodes, with_cp=with_cp) if group else None
+    return _run(core, flat, _alpha_radians(alpha_deg, plan, dtype), size, plan, n, with_cp,
+                direct)
+
+
+def _group(solver: str, size: int) -> int:
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+    return math.gcd(size, _GROUP) if solver == "refine" and size > 1 else 0
 
 
 def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike = 0.4,
-                 alpha_deg: ArrayLike = 0.0, n_panels: int = 160, *, chunk: int = 1024,
-                 closed_te: bool = False, with_cp: bool = True, check: bool = True
-                 ) -> Coefficients:
+                 alpha_deg: ArrayLike = 0.0, n_panels: int = 160, *, chunk: int = 128,
+                 closed_te: bool = False, with_cp: bool = True, check: bool = True,
+                 solver: str = "refine") -> Coefficients:
     """Panel solution of NACA 4-digit sections (:mod:`naca`) at angles of attack.
 
     ``thickness`` (% chord), ``camber`` (% chord), ``location`` of maximum camber (fraction of
@@ -440,6 +558,14 @@ def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayL
     default). The geometry is generated inside the compiled core, chunk by chunk. ``check``
     validates the section parameters on the host first (:func:`naca.validate`; it needs
     concrete values). The learning problem's state limits are :func:`naca.check_limits`.
+
+    ``solver="refine"`` (the default) sorts the sections by thickness, location and camber and
+    solves each group of 128 neighbours by iterative refinement around the inverse of the
+    group's first matrix (:func:`_solve_refined`): neighbouring sections have nearly the same
+    matrix, so a few matrix products replace a factorisation per section. A section whose
+    refinement does not settle to round-off within the step limit is solved directly, so the
+    result is the direct solution's to round-off either way. ``solver="direct"`` factorises
+    every section (and, without ``check``, can be traced under ``jax.jit``).
     """
     if check:
         naca.validate(thickness, camber, location, n_panels)
@@ -449,6 +575,13 @@ def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayL
     plan = _plan(t.shape, np.shape(alpha_deg))
     params = jnp.stack([t, m, p], axis=-1).reshape(plan.airfoils, 3)
     size = _chunk_size(chunk, plan.airfoils, plan.angles, n_panels)
-    core = partial(_core_naca, n_panels=n_panels, closed_te=closed_te, with_cp=with_cp)
+    group = _group(solver, size)
+    core = partial(_core_naca, n_panels=n_panels, closed_te=closed_te, with_cp=with_cp,
+                   group=group)
+    direct, order = None, None
+    if group:
+        direct = partial(_core_naca, n_panels=n_panels, closed_te=closed_te, with_cp=with_cp)
+        host = np.asarray(params)
+        order = np.lexsort((host[:, 1], host[:, 2], host[:, 0]))  # thickness, location, camber
     return _run(core, params, _alpha_radians(alpha_deg, plan, dtype), size, plan, n_panels,
-                with_cp)
+                with_cp, direct, order)

@@ -29,10 +29,21 @@ class _Bar:
         self.bar = tqdm(total=total_episodes, desc=label, unit="ep", leave=True,
                         dynamic_ncols=True, file=sys.stderr)
 
+    def task(self, label: str, total_episodes: int) -> None:
+        """A bar with a label of its own (a quantized run's levels)."""
+        self.close()
+        if self.quiet:
+            return
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total_episodes, desc=label, unit="ep", leave=True,
+                        dynamic_ncols=True, file=sys.stderr)
+
     def advance(self, episodes: int, success: float) -> None:
         if self.bar is not None:
             self.bar.update(episodes)
-            self.bar.set_postfix(success=f"{100 * success:.1f}%")
+            if success == success:  # not NaN (a quantized run has no Monte Carlo success)
+                self.bar.set_postfix(success=f"{100 * success:.1f}%")
 
     def close(self) -> None:
         if self.bar is not None:
@@ -62,6 +73,10 @@ def _run(args) -> int:
     if config.study.enabled:
         return _run_study(config, out, args)
     problem = driver.build_problem(config)
+    from mgap_jax import dynamic
+
+    if dynamic.is_quantized(problem):
+        return _run_dynamic(config, problem, out, args)
     bar = _Bar(args.quiet)
     try:
         result = driver.run(config, problem=problem, progress=bar)
@@ -71,6 +86,84 @@ def _run(args) -> int:
     if not args.quiet:
         print(report.text_table(result))
         print(f"run directory: {path}")
+    return 0
+
+
+def _run_dynamic(config, problem, out: Path, args) -> int:
+    from mgap_jax import dynamic
+
+    settings = dynamic.settings(config)  # refuses PC and the GA before anything runs
+    del settings
+    bar = _Bar(args.quiet)
+    try:
+        result = dynamic.run(config, problem, progress=bar)
+    finally:
+        bar.close()
+    path = dynamic.save(result, out, force=args.force, figures=not args.no_figures)
+    if not args.quiet:
+        data = dynamic.summary(result)
+        print(_simulation_table(data["runs"]))
+        print(f"median of {len(data['runs'])} runs over 300 s: max |theta| after 5 s "
+              f"{_deg(data['max_abs_theta_deg_after_5s'])}, max |theta_dot| after 5 s "
+              f"{_deg(data['max_abs_theta_dot_deg_after_5s'], '/s')}; "
+              f"{data['runs_fell']} fell")
+        print(f"run directory: {path}")
+    return 0
+
+
+def _deg(value, unit: str = "") -> str:
+    return "fell" if value is None else f"{value:.3f} deg{unit}"
+
+
+def _simulation_table(runs) -> str:
+    lines = ["seed  fell  max|theta|  after 5 s: max|theta|  max|theta_dot|"]
+    for r in runs:
+        lines.append(f"{r['seed']:<5} {'yes' if r['fell_300s'] else 'no':<5} "
+                     f"{_deg(r['max_abs_theta_deg']):<11} "
+                     f"{_deg(r['max_abs_theta_deg_after_5s']):<22} "
+                     f"{_deg(r['max_abs_theta_dot_deg_after_5s'], '/s')}")
+    return "\n".join(lines)
+
+
+def _simulate(args) -> int:
+    from mgap_jax import dynamic, plots_dynamic
+
+    if not args.seconds > 0:
+        raise ValueError(f"--seconds: expected a positive duration, got {args.seconds:g}")
+    if not dynamic.is_run(args.run_dir):
+        raise FileNotFoundError(f"run directory: {args.run_dir} is not a run of a quantized "
+                                "problem (no learned.npz)")
+    result = dynamic.load(args.run_dir)
+    trajectory = dynamic.simulate(result, (args.seconds,))[float(args.seconds)]
+    result.simulations[float(args.seconds)] = trajectory
+    metrics = dynamic.metrics(trajectory)
+    if args.seed is None:
+        run = dynamic.median_run(result) if args.seconds == max(result.simulations) else 0
+    elif args.seed in result.seeds:
+        run = result.seeds.index(args.seed)
+    else:
+        raise ValueError(f"--seed: expected one of the run's seeds "
+                         f"{', '.join(map(str, result.seeds))}, got {args.seed}")
+    out = Path(args.out) if args.out else Path(args.run_dir)
+    bands, goal_angle = dynamic._goal_drawing(result)
+    paths = plots_dynamic.trajectory_figures(
+        out, trajectory, run=run, bands=bands, goal_angle=goal_angle, prefix="simulation",
+        title=f"{result.config.name}, seed {result.seeds[run]}, {args.seconds:g} s")
+    if args.json:
+        import json
+
+        print(json.dumps({"seconds": args.seconds, "seeds": result.seeds, **metrics,
+                          "figures": [str(p) for p in paths]}))
+    elif not args.quiet:
+        runs = [{"seed": seed, "fell_300s": metrics["fell"][b],
+                 "max_abs_theta_deg": metrics["max_abs_theta_deg"][b],
+                 "max_abs_theta_deg_after_5s": metrics["max_abs_theta_deg_after_5s"][b],
+                 "max_abs_theta_dot_deg_after_5s": metrics["max_abs_theta_dot_deg_after_5s"][b]}
+                for b, seed in enumerate(result.seeds)]
+        print(f"{args.seconds:g} s from theta = 0.5 deg (Table IX):")
+        print(_simulation_table(runs))
+        for path in paths:
+            print(f"figure: {path}")
     return 0
 
 
@@ -103,10 +196,14 @@ def _list(args) -> int:
 
 
 def _plot(args) -> int:
-    from mgap_jax import plots, results, study
+    from mgap_jax import dynamic, plots, results, study
 
     out = Path(args.out) if args.out else Path(args.run_dir)
-    if study.is_study(args.run_dir):
+    if dynamic.is_run(args.run_dir):
+        result = dynamic.load(args.run_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        names = dynamic.draw_all(result, out)
+    elif study.is_study(args.run_dir):
         data, saved = study.load(args.run_dir)
         out.mkdir(parents=True, exist_ok=True)
         names = study.draw_all(data, saved, out)
@@ -150,6 +247,60 @@ def _fit(args) -> int:
     return 0
 
 
+def _airfoil(args) -> int:
+    import json
+
+    import jax
+    import numpy as np
+
+    from mgap_jax.envs import naca, panel2d
+
+    t, m, p, alpha = args.thickness, args.camber, args.location, args.alpha
+    try:
+        naca.validate(t, m, p, args.panels)  # what the geometry can represent, the panel count
+        if not args.any_section:
+            naca.check_limits(t, m, p, alpha)  # Table XV
+        elif not -25.0 <= alpha <= 25.0:
+            raise ValueError(f"alpha_deg: expected -25 to 25 deg, got {alpha:g}")
+    except ValueError as error:  # name the option the user typed
+        name, _, rest = str(error).partition(": ")
+        flag = {"alpha_deg": "alpha", "n_panels": "panels"}.get(name, name)
+        raise ValueError(f"--{flag}: {rest}") from None
+    previous = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)  # one section: float64 costs nothing
+    try:
+        out = panel2d.coefficients(np.float64(t), np.float64(m), np.float64(p),
+                                   np.float64(alpha), n_panels=args.panels,
+                                   closed_te=args.closed_te, with_cp=bool(args.plot))
+        nodes = np.asarray(naca.coordinates(np.float64(t), np.float64(m), np.float64(p),
+                                            n_panels=args.panels, closed_te=args.closed_te))
+    finally:
+        jax.config.update("jax_enable_x64", previous)
+    values = {k: float(getattr(out, k)) for k in ("cl", "cd", "cm_le", "cm_c4", "cl_kj")}
+    name = naca.designation(t, m, p)
+    edge = "closed" if args.closed_te else "open"
+    if args.json:
+        print(json.dumps({"section": name, "thickness": t, "camber": m, "location": p,
+                          "alpha": alpha, "n_panels": args.panels, "trailing_edge": edge,
+                          **values}))
+    else:
+        print(f"{name} (thickness {t:g} %, camber {m:g} %, location {p:g}) at alpha "
+              f"{alpha:g} deg, {args.panels} panels, {edge} trailing edge:")
+        print(f"  cl {values['cl']:.5f} (Kutta-Joukowski {values['cl_kj']:.5f}), cd "
+              f"{values['cd']:.6f} (pressure), cm_le {values['cm_le']:.5f}, cm_c4 "
+              f"{values['cm_c4']:.5f} (nose-up positive)")
+    if args.plot:
+        from mgap_jax import plots
+
+        default = f"{name.replace(' ', '_').lower()}_alpha{alpha:g}.png"
+        target = Path(args.plot_out) if args.plot_out else Path(default)
+        plots.draw_section(nodes, np.asarray(out.cp), values, target,
+                           title=f"{name}, alpha = {alpha:g} deg, {args.panels} panels")
+        if not args.json:
+            print(f"figure: {target}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(
         prog="mgap",
@@ -182,6 +333,38 @@ def parser() -> argparse.ArgumentParser:
     fitting.add_argument("--plot", action="store_true", help="draw the fit and the GA history")
     fitting.add_argument("--plot-out", help="figure path (default DATA.fit.png)")
     fitting.set_defaults(handler=_fit)
+
+    section = commands.add_parser(
+        "airfoil", help="the panel method's coefficients of one NACA 4-digit section"
+    )
+    section.add_argument("--thickness", type=float, default=12.0, help="%% chord (default 12)")
+    section.add_argument("--camber", type=float, default=2.0, help="%% chord (default 2)")
+    section.add_argument("--location", type=float, default=0.4,
+                         help="location of maximum camber, fraction of chord (default 0.4)")
+    section.add_argument("--alpha", type=float, default=0.0, help="angle of attack, deg")
+    section.add_argument("--panels", type=int, default=160, help="panel count (even, >= 20)")
+    section.add_argument("--closed-te", action="store_true",
+                         help="the closed trailing edge (C = 0.1036) instead of the open one")
+    section.add_argument("--any-section", action="store_true",
+                         help="allow sections outside Table XV's limits (any the geometry "
+                         "represents)")
+    section.add_argument("--json", action="store_true",
+                         help="print one JSON object with cl, cd, cm_le, cm_c4")
+    section.add_argument("--plot", action="store_true", help="draw the section and its Cp")
+    section.add_argument("--plot-out", help="figure path (default naca_XXXX_alphaA.png)")
+    section.set_defaults(handler=_airfoil)
+
+    simulation = commands.add_parser(
+        "simulate", help="simulate the learned controllers of a pendulum run directory"
+    )
+    simulation.add_argument("run_dir", metavar="RUN_DIR")
+    simulation.add_argument("--seconds", type=float, default=300.0,
+                            help="simulated time in s (default 300)")
+    simulation.add_argument("--seed", type=int, help="the run to draw (default: the median)")
+    simulation.add_argument("--out", help="where to write the figures (default: RUN_DIR)")
+    simulation.add_argument("--json", action="store_true", help="print one JSON object")
+    simulation.add_argument("--quiet", action="store_true")
+    simulation.set_defaults(handler=_simulate)
 
     plot = commands.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", metavar="RUN_DIR")

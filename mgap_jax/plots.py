@@ -725,6 +725,34 @@ _DRAWERS: dict[str, Callable] = {
 }
 
 
+def section_figure(nodes: np.ndarray, cp: np.ndarray, values: dict, title: str = "") -> Figure:
+    """One section: its panels (top) and -Cp at the panel midpoints on both surfaces."""
+    nodes = np.asarray(nodes)
+    mid = 0.5 * (nodes[1:] + nodes[:-1])
+    half = len(mid) // 2  # the lower surface first (trailing edge to leading edge)
+    figure = _new_figure((7.5, 6.0))
+    top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=(3, 2))
+    bottom.plot(nodes[:, 0], nodes[:, 1], "k-", lw=1)
+    bottom.fill(nodes[:, 0], nodes[:, 1], color="0.85")
+    bottom.set_aspect("equal")
+    bottom.set_xlabel("x / c")
+    bottom.set_ylabel("z / c")
+    top.plot(mid[half:, 0], -np.asarray(cp)[half:], "-", color="tab:red", lw=1.3, label="upper")
+    top.plot(mid[:half, 0], -np.asarray(cp)[:half], "-", color="tab:blue", lw=1.3,
+             label="lower")
+    top.axhline(0.0, color="0.5", lw=0.6)
+    top.set_ylabel("-Cp")
+    top.grid(alpha=0.3)
+    top.legend(loc="upper right", fontsize=8)
+    top.set_title(f"{title}\ncl {values['cl']:.4f}, cd {values['cd']:.5f}, "
+                  f"cm_le {values['cm_le']:.4f}, cm_c4 {values['cm_c4']:.4f}", fontsize=10)
+    return figure
+
+
+def draw_section(nodes, cp, values: dict, path: str | Path, title: str = "") -> Path:
+    return _save(section_figure(nodes, cp, values, title), path)
+
+
 def figure_names(result) -> list[str]:
     """The file names of the figures that apply to ``result``, in drawing order."""
     ndim = _ndim(result)

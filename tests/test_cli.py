@@ -149,3 +149,37 @@ def test_a_study_runs_as_one_command_and_replots(tmp_path, capsys):
     assert "study.learning[0].epsilon_episodes" in _error(
         capsys, ["run", _write(tmp_path, bad, "bad.toml"), "--out", str(tmp_path / "x")])
     assert not (tmp_path / "x").exists()
+
+
+def test_airfoil_prints_the_panel_coefficients_of_one_section(capsys, tmp_path, x64):
+    import numpy as np
+    from mgap_jax.envs import panel2d
+
+    assert cli.main(["airfoil", "--thickness", "12", "--camber", "2", "--location", "0.4",
+                     "--alpha", "2", "--json", "--panels", "120"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    direct = panel2d.coefficients(np.float64(12), np.float64(2), np.float64(0.4),
+                                  np.float64(2), n_panels=120, with_cp=False)
+    for key in ("cl", "cd", "cm_le", "cm_c4"):
+        assert out[key] == pytest.approx(float(getattr(direct, key)), abs=1e-12)
+    assert out["section"] == "NACA 2412" and out["n_panels"] == 120
+    # thin-airfoil theory: 2 pi (alpha - alpha_0) with alpha_0 = -2.077 deg; 12 % thickness
+    # adds about 10 %
+    assert 1.0 < out["cl"] / (2 * np.pi * np.radians(2 + 2.077)) < 1.2
+    figure = tmp_path / "s.png"
+    assert cli.main(["airfoil", "--plot", "--plot-out", str(figure)]) == 0
+    assert "cl 0.2" in capsys.readouterr().out and figure.stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--thickness", "25"], "--thickness: outside the state limits 10 to 18"),
+        (["--alpha", "7"], "--alpha: outside the state limits -5 to 5 deg"),
+        (["--location", "1.0", "--any-section"], "--location: expected 0 < location < 1"),
+        (["--thickness", "-1", "--any-section"], "--thickness: expected 0 < thickness"),
+        (["--panels", "10"], "--panels: expected at least 20 panels"),
+    ],
+)
+def test_airfoil_refuses_bad_sections(capsys, argv, expected):
+    assert expected in _error(capsys, ["airfoil", *argv])

@@ -252,9 +252,12 @@ def test_batched_equals_one_at_a_time():
     m = np.array([0.0, 2.0, 5.0, 3.3, 1.0])
     p = np.array([0.4, 0.3, 0.8, 0.5, 0.2])
     alpha = np.array([0.0, 2.0, -5.0, 4.5, 1.0])
-    batch = panel2d.coefficients(t, m, p, alpha, 60, chunk=2)  # chunks of 2, the last padded
+    # chunks of 2, the last padded; the same factorisation per section as one at a time
+    batch = panel2d.coefficients(t, m, p, alpha, 60, chunk=2, solver="direct")
+    refined = panel2d.coefficients(t, m, p, alpha, 60, chunk=2)  # the default: refinement
     for i in range(len(t)):
-        one = panel2d.coefficients(t[i], m[i], p[i], alpha[i], 60)
+        one = panel2d.coefficients(t[i], m[i], p[i], alpha[i], 60, solver="direct")
+        assert float(refined.cl[i]) == pytest.approx(float(one.cl), abs=1e-5)
         for field in ("cl", "cd", "cm_le", "cm_c4", "cl_kj", "cp"):
             assert np.allclose(getattr(batch, field)[i], getattr(one, field), rtol=0, atol=1e-6)
 
@@ -349,3 +352,39 @@ def test_float32_atan2_polynomial():
 def test_bad_inputs_name_the_parameter(call, name):
     with pytest.raises(ValueError, match=rf"^{name}:"):
         call()
+
+
+def _direct_reference(t, m, p, alpha, n_panels):
+    """One LU per section, each solved alone (an independent path through the direct core)."""
+    return np.array([float(panel2d.coefficients(ti, mi, pi, ai, n_panels, solver="direct").cl)
+                     for ti, mi, pi, ai in zip(t, m, p, alpha, strict=True)])
+
+
+def test_refinement_equals_the_direct_solution_on_a_grid(x64):
+    t, m = np.meshgrid(np.linspace(10.0, 18.0, 9), np.linspace(0.0, 5.0, 11), indexing="ij")
+    t, m = t.ravel(), m.ravel()
+    refined = panel2d.coefficients(t, m, 0.4, 1.0, 60, chunk=32, solver="refine")
+    direct = panel2d.coefficients(t, m, 0.4, 1.0, 60, chunk=32, solver="direct")
+    for field in ("cl", "cd", "cm_le", "cm_c4", "cl_kj"):
+        np.testing.assert_allclose(getattr(refined, field), getattr(direct, field), rtol=0,
+                                   atol=1e-11)
+    np.testing.assert_allclose(refined.cl[::7], _direct_reference(
+        t[::7], m[::7], np.full(t.size, 0.4)[::7], np.ones(t.size)[::7], 60), atol=1e-11)
+
+
+def test_refinement_of_unlike_sections_falls_back_to_the_direct_solve(monkeypatch):
+    rng = np.random.default_rng(3)
+    t, m = rng.uniform(10, 18, 40), rng.uniform(0, 5, 40)
+    p, alpha = rng.uniform(0.2, 0.8, 40), rng.uniform(-5, 5, 40)
+    calls = []
+    original = panel2d._pad_rows
+    monkeypatch.setattr(panel2d, "_pad_rows", lambda v: calls.append(len(v)) or original(v))
+    monkeypatch.setattr(panel2d, "_REFINE_STEPS", 1)  # too few steps for unlike sections
+    refined = panel2d.coefficients(t, m, p, alpha, 60, chunk=16, solver="refine")
+    assert calls, "some sections were handed to the direct solve"
+    np.testing.assert_allclose(refined.cl, _direct_reference(t, m, p, alpha, 60), atol=2e-5)
+
+
+def test_unknown_solver_is_refused():
+    with pytest.raises(ValueError, match="solver: expected one of refine, direct"):
+        panel2d.coefficients(12.0, 2.0, 0.4, 0.0, 40, solver="lu")
