@@ -182,6 +182,32 @@ def _run_study(config, out: Path, args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from mgap_jax import presets, sweep
+
+    config = presets.resolve(args.config)
+    if args.episodes is not None:
+        config = config.replace(budget={"episodes": args.episodes})
+    grid = sweep.parse_grid(args.grid or [])
+    out = Path(args.out) if args.out else _default_out(f"{config.name or 'sweep'}-sweep")
+    bar = _Bar(args.quiet)
+
+    def announce(done: int, total: int) -> None:
+        if not args.quiet:
+            print(f"group {done} of {total} done", file=sys.stderr)
+
+    try:
+        result = sweep.sweep(config, grid, args.seeds, out=out, max_runs=args.max_runs,
+                             force=args.force, progress=bar, on_group=announce)
+    finally:
+        bar.close()
+    sweep.save(result, out, figures=not args.no_figures)
+    if not args.quiet:
+        print(sweep.text_table(sweep.summary(result)))
+        print(f"sweep directory: {out}")
+    return 0
+
+
 def _list(args) -> int:
     from mgap_jax import presets
     from mgap_jax.envs import DESCRIPTIONS
@@ -319,6 +345,24 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     run.set_defaults(handler=_run)
+
+    sweeping = commands.add_parser(
+        "sweep", help="a grid of configuration values x seeds, batched where the values allow"
+    )
+    sweeping.add_argument("config", metavar="NAME_OR_CONFIG", help="preset name or .toml path")
+    sweeping.add_argument("--grid", action="append", metavar="KEY=V1,V2,...",
+                          help="a grid axis, e.g. alpha=0.01,0.05 or aag.gf=0.2,0.5 "
+                          "(repeatable; the product of all axes is run)")
+    sweeping.add_argument("--seeds", type=int, default=4, help="seeds per grid point")
+    sweeping.add_argument("--episodes", type=int, help="episode budget per level and ROI")
+    sweeping.add_argument("--out", help="sweep directory (default runs/NAME-sweep-TIMESTAMP); "
+                          "rerun with the same arguments to continue an interrupted sweep")
+    sweeping.add_argument("--max-runs", type=int, default=10_000,
+                          help="refuse larger sweeps unless --force (default 10000)")
+    sweeping.add_argument("--force", action="store_true", help="allow more than --max-runs")
+    sweeping.add_argument("--no-figures", action="store_true")
+    sweeping.add_argument("--quiet", action="store_true")
+    sweeping.set_defaults(handler=_sweep)
 
     listing = commands.add_parser("list", help="list problems and presets")
     listing.set_defaults(handler=_list)

@@ -350,15 +350,55 @@ def _learnable(region: _Region) -> bool:
     return bool(region.goal.any() and (~region.goal).any())
 
 
+# Learning keys that may differ between the runs of one batch: they enter the compiled block as
+# per-item scalars (:class:`mgap_jax.qlearning.LearnParams`), so no recompilation.
+BATCHED_LEARNING = ("alpha", "gamma", "gamma_start", "epsilon_start", "epsilon_end",
+                    "boundary_reward", "goal_reward")
+
+
+def run_learning_params(learnings: Sequence[Any]) -> dict[str, np.ndarray]:
+    """Per-run :class:`~mgap_jax.qlearning.LearnParams` fields ``(runs, 1)`` from one
+    :class:`~mgap_jax.config.LearningConfig` per run (for :func:`learn_level`'s ``params``)."""
+
+    def column(values):
+        return np.asarray(values, np.float64)[:, None]
+
+    return {
+        "alpha": column([c.alpha for c in learnings]),
+        "epsilon_start": column([c.epsilon_start for c in learnings]),
+        "epsilon_end": column([c.epsilon_end for c in learnings]),
+        "gamma_start": column([c.gamma if c.gamma_start is None else c.gamma_start
+                               for c in learnings]),
+        "gamma_end": column([c.gamma for c in learnings]),
+        "boundary_reward": column([c.boundary_reward for c in learnings]),
+        "goal_reward": column([c.goal_reward for c in learnings]),
+    }
+
+
+def _check_batched_learning(config: Config, learnings: Sequence[Any]) -> None:
+    base = config.learning
+    for b, one in enumerate(learnings):
+        for name in type(base).__dataclass_fields__:
+            if name not in BATCHED_LEARNING and getattr(one, name) != getattr(base, name):
+                raise ConfigError(f"learning.{name}: cannot differ between the runs of one "
+                                  f"batch (run {b}); batched keys: {', '.join(BATCHED_LEARNING)}")
+
+
 def run(config: Config, *, problem: GridProblem | None = None,
         policy_source: PolicySource | None = None,
         progress: Progress | None = None,
-        on_level: Callable[[LevelRecord], Any] | None = None) -> Result:
+        on_level: Callable[[LevelRecord], Any] | None = None,
+        seeds: Sequence[int] | None = None,
+        learning: Sequence[Any] | None = None) -> Result:
     """Run MGAP as ``config`` says, for ``config.run.seeds`` seeds as one batch.
 
     Args:
       config: the run configuration.
       problem: the problem instance (built from ``config.problem`` when omitted).
+      seeds: the runs' seeds (default ``run.seed, run.seed + 1, ...``, ``run.seeds`` of them);
+        equal seeds draw equal random numbers.
+      learning: one :class:`~mgap_jax.config.LearningConfig` per run, differing from
+        ``config.learning`` only in :data:`BATCHED_LEARNING` (a sweep's batch axis).
       policy_source: where the pause's policy comes from (the action values when omitted).
       progress: receives the level starts and the episodes of every block.
       on_level: called with each finished :class:`LevelRecord`.
@@ -370,8 +410,17 @@ def run(config: Config, *, problem: GridProblem | None = None,
     started = time.perf_counter()
     problem = problem if problem is not None else build_problem(config)
     _dtype(config)
-    seeds = [config.run.seed + i for i in range(config.run.seeds)]
+    if seeds is None:
+        seeds = [config.run.seed + i for i in range(config.run.seeds)]
+    seeds = [int(v) for v in seeds]
     n_runs = len(seeds)
+    per_run = None
+    if learning is not None:
+        if len(learning) != n_runs:
+            raise ValueError(f"learning: expected one configuration per run ({n_runs}), "
+                             f"got {len(learning)}")
+        _check_batched_learning(config, learning)
+        per_run = run_learning_params(learning)
     n_levels = config.aag.levels if config.aag.enabled else 1
     gf = config.aag.gf
     n_actions = 2 * problem.ndim
@@ -396,7 +445,7 @@ def run(config: Config, *, problem: GridProblem | None = None,
     current = [first]
     for level in range(1, n_levels + 1):
         records = learn_level(config, problem, level, current, seeds,
-                              policy_source=policy_source, progress=progress)
+                              policy_source=policy_source, progress=progress, params=per_run)
         record = LevelRecord(
             level=level,
             spacing=current[0].grid.spacing,

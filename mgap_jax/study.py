@@ -43,8 +43,7 @@ from mgap_jax.problem import GridProblem
 from mgap_jax.results import RegionRecord, dumps_json, write_atomically
 
 # Learning keys a variant may change without changing the compiled program.
-BATCHED = ("alpha", "gamma", "gamma_start", "epsilon_start", "epsilon_end", "boundary_reward",
-           "goal_reward")
+BATCHED = driver.BATCHED_LEARNING
 THRESHOLDS = (0.9, 0.95)
 
 
@@ -158,21 +157,9 @@ def run(config: Config, *, progress: driver.Progress | None = None) -> StudyResu
         features.append({k: np.asarray(v) for k, v in problem.features(grid.vertices()).items()
                          if np.asarray(v).dtype.kind == "f"})
 
-    def per_run(values):
-        return np.repeat(np.asarray(values, np.float64), len(seeds))[:, None]
-
-    params = {
-        "alpha": per_run([c.alpha for c in learnings]),
-        "epsilon_start": per_run([c.epsilon_start for c in learnings]),
-        "epsilon_end": per_run([c.epsilon_end for c in learnings]),
-        "gamma_start": per_run([c.gamma if c.gamma_start is None else c.gamma_start
-                                for c in learnings]),
-        "gamma_end": per_run([c.gamma for c in learnings]),
-        "boundary_reward": per_run([c.boundary_reward for c in learnings]),
-        "goal_reward": per_run([c.goal_reward for c in learnings]),
-        "goal_value": np.array([[p.goal.value for p in problems]], np.float64),
-        "sink_scale": np.array([[p.sink_scale(1, gf) for p in problems]], np.float64),
-    }
+    params = driver.run_learning_params([c for c in learnings for _ in seeds])
+    params["goal_value"] = np.array([[p.goal.value for p in problems]], np.float64)
+    params["sink_scale"] = np.array([[p.sink_scale(1, gf) for p in problems]], np.float64)
     records = driver.learn_level(config, problems[0], 1, regions, run_seeds, progress=progress,
                                  params=params, key_regions=[0] * len(regions))
     result = StudyResult(config=config, seeds=seeds, problem_variants=p_variants,

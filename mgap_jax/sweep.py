@@ -1,0 +1,420 @@
+"""Sweeps: the cartesian product of configuration values, times seeds, in as few compiled batches
+as the values allow.
+
+A grid maps configuration keys (``learning.alpha``, or the short ``alpha``) to lists of values.
+Every grid point is run for every seed. Values of the keys in
+:data:`mgap_jax.driver.BATCHED_LEARNING` (learning rate, discount, exploration, rewards) do not
+change what is compiled: all points that differ only in them are one *group*, learned as one
+batch of runs by :func:`mgap_jax.driver.run`. Any other key (spacing, ``gf``, levels, budget,
+goal, PC thresholds) starts a new group. A run of a sweep equals the single run of its
+configuration and seed.
+
+A sweep directory holds ``sweep.json`` (what was asked: the configuration, the grid, the seeds),
+``groups/NNNN.json`` (one per finished group, written atomically as soon as it is done, so an
+interrupted sweep rerun with the same arguments continues from the finished groups), and at the
+end ``runs.csv`` and ``runs.json`` (one row per run), ``summary.json`` (medians and spreads per
+grid point), figures and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import os
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mgap_jax import config as config_module
+from mgap_jax import driver, results
+from mgap_jax.config import Config, ConfigError
+
+MAX_RUNS = 10_000
+_SECTIONS = ("learning", "aag", "pc", "ga", "budget", "run", "problem")
+
+
+def _short_names() -> dict[str, str]:
+    """Key names that belong to one section only (``alpha`` is ``learning.alpha``)."""
+    seen: dict[str, list[str]] = {}
+    for section in ("learning", "aag", "pc", "ga", "budget", "run"):
+        for name in config_module._SECTIONS[section].__dataclass_fields__:
+            seen.setdefault(name, []).append(f"{section}.{name}")
+    return {name: full[0] for name, full in seen.items() if len(full) == 1}
+
+
+def _value(text: str) -> Any:
+    """A grid value as TOML reads it (numbers, booleans, strings, lists); bare words are
+    strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
+    """``["alpha=0.01,0.05", "gamma=0.5,0.7"]`` as ``{"learning.alpha": [...], ...}``."""
+    grid: dict[str, list[Any]] = {}
+    short = _short_names()
+    for item in items:
+        key, sep, values = item.partition("=")
+        key = key.strip()
+        if not sep or not key or not values.strip():
+            raise ConfigError(f"--grid: expected KEY=V1,V2,... (e.g. alpha=0.01,0.05), "
+                              f"got {item!r}")
+        full = short.get(key, key)
+        section, dot, name = full.partition(".")
+        if not dot or section not in _SECTIONS:
+            raise ConfigError(f"--grid {key}: unknown key (expected section.key such as "
+                              f"learning.alpha, or one of {', '.join(sorted(short))})")
+        if section != "problem":
+            known = config_module._SECTIONS[section].__dataclass_fields__
+            if name not in known:
+                raise ConfigError(f"--grid {key}: unknown key {full} (expected one of "
+                                  f"{', '.join(f'{section}.{k}' for k in sorted(known))})")
+        parts = _split_values(values)
+        if full in grid:
+            raise ConfigError(f"--grid {key}: given twice")
+        grid[full] = [_value(v) for v in parts]
+    if not grid:
+        raise ConfigError("--grid: expected at least one KEY=V1,V2,... (an empty grid)")
+    return grid
+
+
+def _split_values(text: str) -> list[str]:
+    """Split at commas outside brackets (``spacing=[50,50],[25,25]``)."""
+    parts, depth, current = [], 0, ""
+    for char in text:
+        if char == "," and depth == 0:
+            parts.append(current.strip())
+            current = ""
+            continue
+        depth += char == "["
+        depth -= char == "]"
+        current += char
+    parts.append(current.strip())
+    if any(not p for p in parts):
+        raise ConfigError(f"--grid: an empty value in {text!r}")
+    return parts
+
+
+def points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
+    """The grid points in order (the last key varies fastest)."""
+    keys = list(grid)
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
+
+
+def point_config(config: Config, point: Mapping[str, Any]) -> Config:
+    """``config`` with the point's values (validated; errors name the key)."""
+    changes: dict[str, dict[str, Any]] = {}
+    for key, value in point.items():
+        section, _, name = key.partition(".")
+        changes.setdefault(section, {})[name] = value
+    changed = config.replace(**changes)
+    if "problem" in changes:
+        driver.build_problem(changed)  # the problem validates its own keys
+    return changed
+
+
+def _group_key(config: Config) -> str:
+    data = config_module.to_dict(config)
+    data.pop("name", None)
+    data.pop("description", None)
+    for name in driver.BATCHED_LEARNING:
+        data["learning"].pop(name, None)
+    return json.dumps(data, sort_keys=True, default=str)
+
+
+@dataclass
+class SweepResult:
+    config: Config
+    grid: dict[str, list[Any]]
+    seeds: list[int]
+    rows: list[dict[str, Any]]
+    groups: int
+    wall_seconds: float = 0.0
+    curves: dict[int, dict[str, list]] = field(default_factory=dict)
+
+
+def _spec(config: Config, grid, seeds) -> dict[str, Any]:
+    return {"config": config_module.dumps(config), "grid": grid, "seeds": list(seeds)}
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as stream:
+            stream.write(results.dumps_json(data))
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def _rows_of(result, point_index: Sequence[int], point_list, seeds_of_runs, wall: float):
+    summary = results.summary(result)
+    runs = summary.get("runs", [summary])
+    rows = []
+    for b, run in enumerate(runs):
+        levels = run["levels"]
+        rows.append({
+            "point": point_index[b],
+            **point_list[point_index[b]],
+            "seed": seeds_of_runs[b],
+            "episodes_used": run["episodes_used"],
+            "episodes_allowed": run["episodes_allowed"],
+            "episodes_per_level": [lv["episodes"] for lv in levels],
+            "levels_reached": len(levels),
+            "final_success": run["final_success"],
+            "states_multi": run["states_multi"],
+            "states_single": run["states_single"],
+            "wall_seconds": wall / len(runs),
+        })
+    first = result.levels[0].regions[0]
+    curves = {}
+    for b in range(len(runs)):
+        curves.setdefault(point_index[b], []).append(
+            {"episodes": first.history_episodes[:, b].tolist(),
+             "success": first.history_success[:, b].tolist()})
+    return rows, curves
+
+
+def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
+          out: str | Path | None = None, max_runs: int = MAX_RUNS, force: bool = False,
+          progress: driver.Progress | None = None,
+          on_group: Callable[[int, int], None] | None = None) -> SweepResult:
+    """Run every grid point for ``seeds`` seeds (``run.seed`` onwards).
+
+    ``out``: the sweep directory, where finished groups are kept (and found again when the same
+    sweep is rerun). ``on_group(done, total)`` is called after each group.
+    """
+    began = time.perf_counter()
+    grid = {k: list(v) for k, v in grid.items()}
+    if not grid or any(not v for v in grid.values()):
+        raise ConfigError("--grid: expected at least one value per key (an empty grid)")
+    if seeds < 1:
+        raise ConfigError(f"--seeds: expected a positive number of seeds, got {seeds}")
+    point_list = points(grid)
+    total_runs = len(point_list) * seeds
+    if total_runs > max_runs and not force:
+        raise ConfigError(f"--grid: {total_runs} runs exceed --max-runs {max_runs} "
+                          "(pass --force to run them)")
+    configs = [point_config(config, p) for p in point_list]
+    seed_values = [config.run.seed + s for s in range(seeds)]
+    order: dict[str, list[int]] = {}
+    for i, c in enumerate(configs):
+        order.setdefault(_group_key(c), []).append(i)
+    groups = list(order.values())
+
+    directory = Path(out) if out is not None else None
+    if directory is not None:
+        spec = _spec(config, grid, seed_values)
+        spec_path = directory / "sweep.json"
+        if spec_path.is_file():
+            if json.loads(spec_path.read_text()) != json.loads(results.dumps_json(spec)):
+                raise FileExistsError(f"--out: {directory} holds a different sweep (use another "
+                                      "directory)")
+        elif directory.exists() and any(directory.iterdir()):
+            raise FileExistsError(f"--out: {directory} exists and is not a sweep directory")
+        else:
+            _write_json(spec_path, spec)
+
+    rows: list[dict[str, Any]] = []
+    curves: dict[int, list] = {}
+    for g, members in enumerate(groups):
+        stored = directory / "groups" / f"{g:04d}.json" if directory is not None else None
+        if stored is not None and stored.is_file():
+            data = json.loads(stored.read_text())
+        else:
+            group_config = configs[members[0]]
+            learnings = [configs[i].learning for i in members for _ in seed_values]
+            run_seeds = [s for _ in members for s in seed_values]
+            index = [i for i in members for _ in seed_values]
+            started = time.perf_counter()
+            result = driver.run(group_config, seeds=run_seeds, learning=learnings,
+                                progress=progress)
+            group_rows, group_curves = _rows_of(result, index, point_list, run_seeds,
+                                                time.perf_counter() - started)
+            data = {"rows": group_rows, "curves": {str(k): v for k, v in group_curves.items()}}
+            if stored is not None:
+                _write_json(stored, data)
+        rows.extend(data["rows"])
+        for k, v in data["curves"].items():
+            curves.setdefault(int(k), []).extend(v)
+        if on_group is not None:
+            on_group(g + 1, len(groups))
+    rows.sort(key=lambda r: (r["point"], r["seed"]))
+    return SweepResult(config=config, grid=grid, seeds=seed_values, rows=rows,
+                       groups=len(groups), wall_seconds=time.perf_counter() - began,
+                       curves=curves)
+
+
+# ---------------------------------------------------------------------------- tables
+
+
+def _quartiles(values) -> dict[str, float]:
+    arr = np.asarray(values, np.float64)
+    q1, median, q3 = np.percentile(arr, [25, 50, 75])
+    return {"median": float(median), "q1": float(q1), "q3": float(q3),
+            "min": float(arr.min()), "max": float(arr.max())}
+
+
+def summary(result: SweepResult) -> dict[str, Any]:
+    per_point = []
+    for i, point in enumerate(points(result.grid)):
+        mine = [r for r in result.rows if r["point"] == i]
+        per_point.append({
+            "point": i, **point, "runs": len(mine),
+            "episodes_used": _quartiles([r["episodes_used"] for r in mine]),
+            "final_success": _quartiles([r["final_success"] for r in mine]),
+            "states_multi": _quartiles([r["states_multi"] for r in mine]),
+        })
+    return {"name": result.config.name, "grid": result.grid, "seeds": result.seeds,
+            "runs": len(result.rows), "groups": result.groups,
+            "wall_seconds": result.wall_seconds, "points": per_point}
+
+
+def csv_text(result: SweepResult) -> str:
+    keys = list(result.grid)
+    head = ["point", *keys, "seed", "episodes_used", "episodes_allowed", "episodes_per_level",
+            "levels_reached", "final_success", "states_multi", "states_single", "wall_seconds"]
+    stream = io.StringIO()
+    writer = csv.writer(stream)
+    writer.writerow(head)
+    for row in result.rows:
+        writer.writerow([json.dumps(row[k]) if isinstance(row[k], list) else row[k]
+                         for k in head])
+    return stream.getvalue()
+
+
+def text_table(data: Mapping[str, Any]) -> str:
+    keys = list(data["grid"])
+    head = [*keys, "runs", "episodes used (median, IQR)", "final success (median)"]
+    rows = []
+    for p in data["points"]:
+        e = p["episodes_used"]
+        rows.append([*(str(p[k]) for k in keys), str(p["runs"]),
+                     f"{e['median']:.0f} ({e['q1']:.0f}-{e['q3']:.0f})",
+                     f"{100 * p['final_success']['median']:.1f} %"])
+    widths = [max(len(x) for x in col) for col in zip(head, *rows, strict=True)]
+    return "\n".join("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True))
+                     for r in (head, *rows))
+
+
+def markdown(data: Mapping[str, Any], figures: Sequence[str]) -> str:
+    keys = list(data["grid"])
+    lines = [f"# Sweep of {data['name']}", "",
+             f"{len(data['points'])} grid points x {len(data['seeds'])} seeds = {data['runs']} "
+             f"runs in {data['groups']} compiled group(s); {data['wall_seconds']:.1f} s.", "",
+             "| " + " | ".join([*keys, "episodes used: median (IQR)", "final success: median",
+                                "states"]) + " |",
+             "|" + "---|" * (len(keys) + 3)]
+    for p in data["points"]:
+        e = p["episodes_used"]
+        lines.append("| " + " | ".join([*(str(p[k]) for k in keys),
+                                        f"{e['median']:.0f} ({e['q1']:.0f}-{e['q3']:.0f})",
+                                        f"{100 * p['final_success']['median']:.1f} %",
+                                        f"{p['states_multi']['median']:.0f}"]) + " |")
+    if figures:
+        lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figures]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------- figures
+
+
+def _label(point: Mapping[str, Any], keys) -> str:
+    return ", ".join(f"{k.split('.')[-1]} = {point[k]}" for k in keys)
+
+
+def draw_all(result: SweepResult, directory: str | Path) -> list[str]:
+    from mgap_jax.plots import _new_figure, _save
+
+    directory = Path(directory)
+    keys = list(result.grid)
+    point_list = points(result.grid)
+    names = []
+
+    figure = _new_figure((8.0, 4.8))
+    ax = figure.add_subplot(1, 1, 1)
+    for i, point in enumerate(point_list):
+        runs = result.curves.get(i, [])
+        if not runs:
+            continue
+        episodes = np.asarray(runs[0]["episodes"], np.float64)
+        success = np.array([r["success"] for r in runs], np.float64)
+        valid = episodes >= 0
+        with np.errstate(all="ignore"):
+            median = np.nanmedian(success, axis=0)
+            low, high = np.nanpercentile(success, [25, 75], axis=0)
+        line, = ax.plot(episodes[valid], 100 * median[valid], lw=1.3,
+                        label=_label(point, keys))
+        ax.fill_between(episodes[valid], 100 * low[valid], 100 * high[valid],
+                        color=line.get_color(), alpha=0.15, lw=0)
+    ax.set_xlabel("episodes (level 1)")
+    ax.set_ylabel("Monte Carlo success (%)")
+    ax.set_ylim(0, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(f"sweep of {result.config.name}: level-1 success, median and IQR per point")
+    _save(figure, directory / "success.png")
+    names.append("success.png")
+
+    figure = _new_figure((max(6.0, 0.6 * len(point_list) + 3), 4.5))
+    ax = figure.add_subplot(1, 1, 1)
+    data = [[r["episodes_used"] for r in result.rows if r["point"] == i]
+            for i in range(len(point_list))]
+    ax.boxplot(data, showmeans=False)
+    ax.set_xticks(range(1, len(point_list) + 1),
+                  [_label(p, keys) for p in point_list], rotation=45, ha="right", fontsize=7)
+    ax.set_ylabel("episodes used")
+    ax.set_title("episodes used per grid point")
+    ax.grid(alpha=0.3, axis="y")
+    _save(figure, directory / "episodes.png")
+    names.append("episodes.png")
+
+    if len(keys) == 2:
+        first, second = (result.grid[k] for k in keys)
+        table = np.full((len(first), len(second)), np.nan)
+        for i, point in enumerate(point_list):
+            a, b = first.index(point[keys[0]]), second.index(point[keys[1]])
+            table[a, b] = np.median([r["episodes_used"] for r in result.rows if r["point"] == i])
+        figure = _new_figure((6.4, 5.0))
+        ax = figure.add_subplot(1, 1, 1)
+        image = ax.imshow(table, origin="lower", cmap="viridis_r", aspect="auto")
+        for a in range(len(first)):
+            for b in range(len(second)):
+                ax.text(b, a, f"{table[a, b]:.0f}", ha="center", va="center", fontsize=8,
+                        color="white")
+        ax.set_xticks(range(len(second)), [str(v) for v in second])
+        ax.set_yticks(range(len(first)), [str(v) for v in first])
+        ax.set_xlabel(keys[1])
+        ax.set_ylabel(keys[0])
+        figure.colorbar(image, ax=ax, label="episodes used (median)")
+        ax.set_title("episodes to the criteria (median over seeds)")
+        _save(figure, directory / "episodes_heatmap.png")
+        names.append("episodes_heatmap.png")
+    return names
+
+
+def save(result: SweepResult, directory: str | Path, *, figures: bool = True) -> Path:
+    """The final tables, figures and report, each file written atomically."""
+    directory = Path(directory)
+    data = summary(result)
+    _write_json(directory / "runs.json", result.rows)
+    _write_json(directory / "summary.json", data)
+    fd, temporary = tempfile.mkstemp(dir=directory, prefix=".runs.csv.", suffix=".tmp")
+    with os.fdopen(fd, "w") as stream:
+        stream.write(csv_text(result))
+    os.replace(temporary, directory / "runs.csv")
+    names = draw_all(result, directory) if figures else []
+    (directory / "report.md").write_text(markdown(data, names))
+    return directory
