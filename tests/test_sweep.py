@@ -36,11 +36,24 @@ def test_grid_times_seeds_equals_the_single_runs():
         assert row["episodes_per_level"] == [int(sum(r.episodes[0] for r in lv.regions))
                                              for lv in alone.levels]
         assert row["final_success"] == pytest.approx(float(alone.final_success[0]), abs=1e-12)
-    # the points differ from each other (the grid is not ignored)
-    by_point = {}
-    for row in result.rows:
-        by_point.setdefault(row["point"], []).append(row["episodes_used"])
-    assert len({tuple(v) for v in by_point.values()}) > 1
+    assert len({r["states_multi"] for r in result.rows}) == 2  # gf changes the regions
+
+
+def test_runs_of_one_batch_take_their_own_learning_values():
+    config = _config()
+    slow = config.learning
+    fast = config.replace(learning={"alpha": 0.2, "epsilon_end": 0.5}).learning
+    batch = driver.run(config, seeds=[3, 3], learning=[slow, fast])
+    for b, learning in enumerate((slow, fast)):
+        alone = driver.run(config.replace(learning={"alpha": learning.alpha,
+                                                    "epsilon_end": learning.epsilon_end},
+                                          run={"seed": 3}))
+        for mine, theirs in zip(batch.regions, alone.regions, strict=True):
+            np.testing.assert_array_equal(mine.q[b], theirs.q[0])
+    assert not np.array_equal(batch.regions[0].q[0], batch.regions[0].q[1])
+    with pytest.raises(ConfigError, match="learning.max_steps: cannot differ"):
+        driver.run(config, seeds=[0, 1],
+                   learning=[slow, config.replace(learning={"max_steps": 9}).learning])
 
 
 def test_an_interrupted_sweep_resumes_from_its_finished_groups(tmp_path):
