@@ -13,7 +13,10 @@ Measured, compilation excluded (each configuration is warmed up once with a targ
 episode), as the median of several repetitions of identical work:
 
 * ``single``: one run (B = 1, R = 1) through ``learn_batch``, exact sequential semantics;
-* ``batch``: 64 seeds (B = 64, R = 1) through ``learn_batch`` on the default devices;
+* ``batch``: 64 seeds (B = 64, R = 1) through ``learn_runs``, the runs split over the local
+  devices (on a CPU one device per core: the script sets
+  ``--xla_force_host_platform_device_count`` to the core count unless ``XLA_FLAGS`` already
+  sets it; ``--devices 1`` keeps one);
 * ``baseline``: a straightforward sequential NumPy/Python loop of the same update (NumPy arrays
   for Q, random numbers drawn in blocks with NumPy), timed for about 5 s. Before timing, it is
   checked against ``run_steps`` on the same random numbers.
@@ -37,12 +40,27 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
 
-from mgap_jax import qlearning as ql
-from mgap_jax.grids import Grid
+def _devices_from_argv() -> int:
+    for i, arg in enumerate(sys.argv):
+        if arg == "--devices" and i + 1 < len(sys.argv):
+            return int(sys.argv[i + 1])
+        if arg.startswith("--devices="):
+            return int(arg.split("=", 1)[1])
+    return os.cpu_count() or 1
+
+
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    # before JAX starts: one CPU device per core, so that the batch can use every core
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_"
+                               f"device_count={_devices_from_argv()}").strip()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mgap_jax import qlearning as ql  # noqa: E402
+from mgap_jax.grids import Grid  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "qlearning.json"
 
@@ -124,15 +142,15 @@ def time_learn_batch(spec, problem, params, batch, target, repetitions, seed=0):
     tables = batched(region_tables(problem), 1)
     params = batched(params, batch, 1)
     keys = jax.random.split(jax.random.key(seed), batch).reshape(batch, 1)
-    warm = ql.learn_batch(spec, tables, params, fresh_states(problem, batch), keys,
-                          jnp.ones((batch, 1), jnp.int32))  # compiles
+    warm = ql.learn_runs(spec, tables, params, fresh_states(problem, batch), keys,
+                         jnp.ones((batch, 1), jnp.int32))  # compiles
     jax.block_until_ready(warm)
     targets = jnp.full((batch, 1), target, jnp.int32)
     seconds, steps, episodes = [], [], []
     for _ in range(repetitions):
         state = fresh_states(problem, batch)
         start = time.perf_counter()
-        out = jax.block_until_ready(ql.learn_batch(spec, tables, params, state, keys, targets))
+        out = jax.block_until_ready(ql.learn_runs(spec, tables, params, state, keys, targets))
         seconds.append(time.perf_counter() - start)
         steps.append(int(np.asarray(out.steps, np.int64).sum()))
         episodes.append(int(np.asarray(out.episodes, np.int64).sum()))
@@ -284,6 +302,9 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller targets (under 30 s)")
     parser.add_argument("--output", type=Path, default=RESULTS)
+    parser.add_argument("--devices", type=int, default=None,
+                        help="CPU devices for the batch (default: one per core; read before "
+                        "JAX starts)")
     args = parser.parse_args(argv)
 
     if args.quick:
@@ -374,7 +395,8 @@ def main(argv=None) -> dict:
     if result["single_device"]:
         result["single_device_note"] = (
             "jax.device_count() == 1: the batch runs its items one after another on one device "
-            "(lax.map); issue 6 will shard the batch over devices.")
+            "(lax.map); with one device per core (the default of this script) learn_runs "
+            "splits the runs over the cores.")
     write_atomically(args.output, result)
 
     rows = [

@@ -250,7 +250,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     while active.any():
         target = np.where(active, np.minimum(episodes + every, budget), episodes)
         keys = _item_keys(seeds, level, key_index, pause, 0)
-        state = ql.learn_batch(spec, tables, params, state, keys, jnp.asarray(target, jnp.int32))
+        state = ql.learn_runs(spec, tables, params, state, keys, jnp.asarray(target, jnp.int32))
         q_for_policy = state.q
         if policy_source is not None:
             extra = {}

@@ -442,3 +442,33 @@ Args:
 Returns:
   The new :class:`LearnState`, leading axes ``(B, R)``.
 """
+
+
+_SHARDED: dict = {}
+
+
+def learn_runs(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
+               keys, target_episodes, devices=None) -> LearnState:
+    """:func:`learn_batch` with the runs axis split over ``devices`` (default: every local
+    device of the default backend), each device learning its share of the runs at the same
+    time (``jax.shard_map``). Runs are independent items, so the result does not depend on the
+    number of devices; with one device, or a run count that the device count does not divide,
+    this is :func:`learn_batch`. On a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=N``
+    set before JAX starts gives ``N`` devices (one per core)."""
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    if len(devices) < 2 or keys.shape[0] % len(devices):
+        return learn_batch(spec, tables, params, state, keys, target_episodes)
+    compiled = _SHARDED.get((spec, devices))
+    if compiled is None:
+        from functools import partial
+
+        import numpy as np
+        from jax.sharding import Mesh
+        from jax.sharding import PartitionSpec as P
+
+        mesh = Mesh(np.array(devices), ("runs",))
+        split = jax.shard_map(partial(_learn_batch, spec), mesh=mesh,
+                              in_specs=(P(), P("runs"), P("runs"), P("runs"), P("runs")),
+                              out_specs=P("runs"), check_vma=False)
+        compiled = _SHARDED[(spec, devices)] = jax.jit(split, donate_argnums=2)
+    return compiled(tables, params, state, keys, target_episodes)
