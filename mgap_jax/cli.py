@@ -182,6 +182,41 @@ def _run_study(config, out: Path, args) -> int:
     return 0
 
 
+class _SweepBar:
+    """One progress bar over a whole sweep: the episodes learned in every group and level."""
+
+    def __init__(self, quiet: bool):
+        self.bar = None
+        self.quiet = quiet
+        self.group = ""
+
+    def start(self, runs: int, groups: int) -> None:
+        self.group = f"group 1 of {groups}, "
+        if self.quiet:
+            return
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=None, desc=f"sweep: {runs} runs in {groups} group"
+                        f"{'s' if groups > 1 else ''}", unit="ep", dynamic_ncols=True,
+                        file=sys.stderr)
+
+    def level(self, level: int, n_regions: int, total_episodes: int) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{self.group}level {level}")
+
+    def advance(self, episodes: int, success: float) -> None:
+        if self.bar is not None:
+            self.bar.update(episodes)
+
+    def groups_done(self, done: int, total: int) -> None:
+        self.group = f"group {min(done + 1, total)} of {total}, "
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
 def _sweep(args) -> int:
     from mgap_jax import presets, sweep
 
@@ -190,15 +225,11 @@ def _sweep(args) -> int:
         config = config.replace(budget={"episodes": args.episodes})
     grid = sweep.parse_grid(args.grid or [])
     out = Path(args.out) if args.out else _default_out(f"{config.name or 'sweep'}-sweep")
-    bar = _Bar(args.quiet)
-
-    def announce(done: int, total: int) -> None:
-        if not args.quiet:
-            print(f"group {done} of {total} done", file=sys.stderr)
-
+    bar = _SweepBar(args.quiet)
     try:
         result = sweep.sweep(config, grid, args.seeds, out=out, max_runs=args.max_runs,
-                             force=args.force, progress=bar, on_group=announce)
+                             force=args.force, progress=bar, on_group=bar.groups_done,
+                             on_start=bar.start)
     finally:
         bar.close()
     sweep.save(result, out, figures=not args.no_figures)

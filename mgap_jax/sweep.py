@@ -190,11 +190,13 @@ def _rows_of(result, point_index: Sequence[int], point_list, seeds_of_runs, wall
 def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
           out: str | Path | None = None, max_runs: int = MAX_RUNS, force: bool = False,
           progress: driver.Progress | None = None,
-          on_group: Callable[[int, int], None] | None = None) -> SweepResult:
+          on_group: Callable[[int, int], None] | None = None,
+          on_start: Callable[[int, int], None] | None = None) -> SweepResult:
     """Run every grid point for ``seeds`` seeds (``run.seed`` onwards).
 
     ``out``: the sweep directory, where finished groups are kept (and found again when the same
-    sweep is rerun). ``on_group(done, total)`` is called after each group.
+    sweep is rerun). ``on_start(runs, groups)`` is called once the sweep is checked and
+    ``on_group(done, total)`` after each group.
     """
     began = time.perf_counter()
     grid = {k: list(v) for k, v in grid.items()}
@@ -229,6 +231,8 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
 
     rows: list[dict[str, Any]] = []
     curves: dict[int, list] = {}
+    if on_start is not None:
+        on_start(total_runs, len(groups))
     for g, members in enumerate(groups):
         stored = directory / "groups" / f"{g:04d}.json" if directory is not None else None
         if stored is not None and stored.is_file():
