@@ -92,8 +92,6 @@ def _run(args) -> int:
 def _run_dynamic(config, problem, out: Path, args) -> int:
     from mgap_jax import dynamic
 
-    settings = dynamic.settings(config)  # refuses PC and the GA before anything runs
-    del settings
     bar = _Bar(args.quiet)
     try:
         result = dynamic.run(config, problem, progress=bar)
@@ -133,12 +131,11 @@ def _simulate(args) -> int:
     if not dynamic.is_run(args.run_dir):
         raise FileNotFoundError(f"run directory: {args.run_dir} is not a run of a quantized "
                                 "problem (no learned.npz)")
-    result = dynamic.load(args.run_dir)
+    result = dynamic.load(args.run_dir, simulated=False)
     trajectory = dynamic.simulate(result, (args.seconds,))[float(args.seconds)]
-    result.simulations[float(args.seconds)] = trajectory
     metrics = dynamic.metrics(trajectory)
     if args.seed is None:
-        run = dynamic.median_run(result) if args.seconds == max(result.simulations) else 0
+        run = dynamic.median_of(trajectory)
     elif args.seed in result.seeds:
         run = result.seeds.index(args.seed)
     else:
@@ -155,13 +152,8 @@ def _simulate(args) -> int:
         print(json.dumps({"seconds": args.seconds, "seeds": result.seeds, **metrics,
                           "figures": [str(p) for p in paths]}))
     elif not args.quiet:
-        runs = [{"seed": seed, "fell_300s": metrics["fell"][b],
-                 "max_abs_theta_deg": metrics["max_abs_theta_deg"][b],
-                 "max_abs_theta_deg_after_5s": metrics["max_abs_theta_deg_after_5s"][b],
-                 "max_abs_theta_dot_deg_after_5s": metrics["max_abs_theta_dot_deg_after_5s"][b]}
-                for b, seed in enumerate(result.seeds)]
         print(f"{args.seconds:g} s from theta = 0.5 deg (Table IX):")
-        print(_simulation_table(runs))
+        print(_simulation_table(dynamic.run_rows(result.seeds, metrics)))
         for path in paths:
             print(f"figure: {path}")
     return 0
@@ -426,7 +418,8 @@ def parser() -> argparse.ArgumentParser:
     section.add_argument("--json", action="store_true",
                          help="print one JSON object with cl, cd, cm_le, cm_c4")
     section.add_argument("--plot", action="store_true", help="draw the section and its Cp")
-    section.add_argument("--plot-out", help="figure path (default naca_XXXX_alphaA.png)")
+    section.add_argument("--plot-out", help="figure path (default: the designation and "
+                         "angle, e.g. naca_2412_alpha2.png)")
     section.set_defaults(handler=_airfoil)
 
     simulation = commands.add_parser(

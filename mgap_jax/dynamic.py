@@ -154,12 +154,28 @@ def _median(values) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def median_run(result: DynamicResult) -> int:
-    """The run whose 300 s ``max |theta|`` after 5 s is the median (falls last)."""
-    longest = max(result.simulations)
-    values = metrics(result.simulations[longest])[f"max_abs_theta_deg_after_{AFTER:g}s"]
+def median_of(trajectory: quantized.Trajectory) -> int:
+    """The run whose ``max |theta|`` after 5 s is the median (falls count as worst)."""
+    values = metrics(trajectory)[f"max_abs_theta_deg_after_{AFTER:g}s"]
     order = np.argsort([np.inf if v is None else v for v in values], kind="stable")
     return int(order[(len(order) - 1) // 2])
+
+
+def median_run(result: DynamicResult) -> int:
+    """The median run of the longest simulation (300 s)."""
+    return median_of(result.simulations[max(result.simulations)])
+
+
+def run_rows(seeds, simulation: dict[str, list]) -> list[dict[str, Any]]:
+    """One row per run of a simulation's :func:`metrics`."""
+    theta_key = f"max_abs_theta_deg_after_{AFTER:g}s"
+    rate_key = f"max_abs_theta_dot_deg_after_{AFTER:g}s"
+    return [{"seed": seed,
+             "fell_300s": simulation["fell"][b],
+             "fall_time_300s": simulation["fall_time"][b],
+             "max_abs_theta_deg": simulation["max_abs_theta_deg"][b],
+             theta_key: simulation[theta_key][b],
+             rate_key: simulation[rate_key][b]} for b, seed in enumerate(seeds)]
 
 
 def summary(result: DynamicResult) -> dict[str, Any]:
@@ -188,16 +204,7 @@ def summary(result: DynamicResult) -> dict[str, Any]:
     longest = simulations[f"{max(result.simulations):g}s"]
     theta_key = f"max_abs_theta_deg_after_{AFTER:g}s"
     rate_key = f"max_abs_theta_dot_deg_after_{AFTER:g}s"
-    runs = []
-    for b, seed in enumerate(result.seeds):
-        runs.append({
-            "seed": seed,
-            "fell_300s": longest["fell"][b],
-            "fall_time_300s": longest["fall_time"][b],
-            "max_abs_theta_deg": longest["max_abs_theta_deg"][b],
-            theta_key: longest[theta_key][b],
-            rate_key: longest[rate_key][b],
-        })
+    runs = run_rows(result.seeds, longest)
     seconds_long = max(result.simulations)
     return {
         "problem": problem.name,
@@ -311,8 +318,8 @@ def is_run(directory: str | Path) -> bool:
     return (Path(directory) / "learned.npz").is_file()
 
 
-def load(directory: str | Path) -> DynamicResult:
-    """A saved run, simulated again (the simulation is deterministic and quick)."""
+def load(directory: str | Path, *, simulated: bool = True) -> DynamicResult:
+    """A saved run; ``simulated`` repeats its simulations (deterministic and quick)."""
     from mgap_jax import driver
 
     directory = Path(directory)
@@ -322,5 +329,6 @@ def load(directory: str | Path) -> DynamicResult:
     data = json.loads((directory / "summary.json").read_text())
     result = DynamicResult(config=config, problem=problem, learned=learned,
                            wall_seconds=float(data.get("wall_seconds", 0.0)))
-    result.simulations = simulate(result, data.get("simulated_seconds", SECONDS))
+    if simulated:
+        result.simulations = simulate(result, data.get("simulated_seconds", SECONDS))
     return result

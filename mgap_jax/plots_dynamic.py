@@ -19,33 +19,18 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import ListedColormap
-from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from mgap_jax import quantized
+from mgap_jax.plots import _new_figure, _save
 
-DPI = 120
 #: Table X: the colour of a negative and of a positive force.
 NEGATIVE_COLOUR, POSITIVE_COLOUR = "blue", "red"
 #: Vertices never visited (no learned preference).
 UNVISITED_COLOUR = "lightgrey"
 _BAND_STYLES = ("--", "-.", ":", (0, (5, 1, 1, 1)))
 
-
-def _new_figure(size: tuple[float, float]) -> Figure:
-    figure = Figure(figsize=size, dpi=DPI, layout="constrained")
-    FigureCanvasAgg(figure)
-    return figure
-
-
-def _save(figure: Figure, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=DPI, format="png")
-    figure.clear()
-    return path
 
 
 def time_history(

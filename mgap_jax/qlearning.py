@@ -23,12 +23,16 @@ of items instead, which pays on accelerators.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 REWARDS = ("sparse", "gradient", "thermal")
 
@@ -460,12 +464,6 @@ def learn_runs(spec: LearnSpec, tables: RegionTables, params: LearnParams, state
         return learn_batch(spec, tables, params, state, keys, target_episodes)
     compiled = _SHARDED.get((spec, devices))
     if compiled is None:
-        from functools import partial
-
-        import numpy as np
-        from jax.sharding import Mesh
-        from jax.sharding import PartitionSpec as P
-
         mesh = Mesh(np.array(devices), ("runs",))
         split = jax.shard_map(partial(_learn_batch, spec), mesh=mesh,
                               in_specs=(P(), P("runs"), P("runs"), P("runs"), P("runs")),
