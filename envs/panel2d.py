@@ -198,20 +198,19 @@ def _influence(nodes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     dxn, dzn = _to_midpoints(xn, x), _to_midpoints(zn, z)  # from node n
     dxt, dzt = 0.5 * (dx0 + dxn), 0.5 * (dz0 + dzn)  # from the trailing edge
     # semi-infinite wake doublet from the trailing edge along +x
-    aw = -_INV_2PI * _atan2(dzt, -dxt)
+    aw = _atan2(dzt, -dxt, scale=-_INV_2PI, fused=True)
     # an open edge: the two halves of the gap carry the strengths of the panels next to them
     # (no influence when the edge is closed)
     gap_upper = _subtended(dxn, dzn, dxt, dzt)
     gap_lower = _subtended(dxt, dzt, dx0, dz0)
-    # angle subtended by panel j (nodes j, j + 1) at point i, 1/2 on the diagonal, and the
-    # Kutta condition mu_w = mu_{n-1} - mu_0: the wake column added to the last column and
-    # subtracted from the first (one elementwise expression, so that XLA writes the matrix in
-    # a single pass)
+    # angle subtended by panel j (nodes j, j + 1) at point i, 1/2 on the diagonal (one
+    # elementwise expression, so that XLA writes the matrix in a single pass), and the Kutta
+    # condition mu_w = mu_{n-1} - mu_0: the wake column added to the last column and
+    # subtracted from the first
     row = jnp.arange(n)[:, None]
     col = jnp.arange(n)[None, :]
+    a = _subtended(dx[..., :-1], dz[..., :-1], dx[..., 1:], dz[..., 1:], diagonal=row == col)
     zero = jnp.zeros((), x.dtype)
-    a = jnp.where(row == col, jnp.asarray(0.5, x.dtype),
-                  _subtended(dx[..., :-1], dz[..., :-1], dx[..., 1:], dz[..., 1:]))
     a = (a + jnp.where(col == 0, (gap_lower - aw)[..., :, None], zero)
          + jnp.where(col == n - 1, (gap_upper + aw)[..., :, None], zero))
     return a, dxt, dzt
@@ -228,13 +227,21 @@ def _to_midpoints(origin: jax.Array, c: jax.Array) -> jax.Array:
     return 0.5 * ((c[..., :-1, None] - origin) + (c[..., 1:, None] - origin))
 
 
-def _subtended(x1: jax.Array, z1: jax.Array, x2: jax.Array, z2: jax.Array) -> jax.Array:
+def _subtended(x1: jax.Array, z1: jax.Array, x2: jax.Array, z2: jax.Array,
+               diagonal: jax.Array | None = None) -> jax.Array:
     """Influence ``-(1/2pi) angle`` of a unit doublet panel at a point.
 
     ``(x1, z1)`` and ``(x2, z2)`` are the vectors from the panel's first and second node to the
-    point; the angle from the first to the second is the bracket of Program 8's formula.
+    point; the angle from the first to the second is the bracket of Program 8's formula. Where
+    ``diagonal`` holds, the point is the panel's own midpoint and the influence is its limit
+    from inside, 1/2: the two vectors point in opposite directions, and the cross product is
+    set to -0 so that the angle is exactly -pi rather than a sign decided by round-off (inside
+    the one elementwise expression, so that the matrix is written in a single pass).
     """
-    return -_INV_2PI * _atan2(x1 * z2 - z1 * x2, x1 * x2 + z1 * z2)
+    cross = x1 * z2 - z1 * x2
+    if diagonal is not None:
+        cross = jnp.where(diagonal, jnp.asarray(-0.0, cross.dtype), cross)
+    return _atan2(cross, x1 * x2 + z1 * z2, scale=-_INV_2PI, fused=True)
 
 
 # atan(t) = t P(t^2) on [0, 1]: a weighted least-squares fit of our own (degree 9 in t^2); the
@@ -245,26 +252,36 @@ _ATAN_COEFFICIENTS = (
 )
 
 
-def _atan2(y: jax.Array, x: jax.Array) -> jax.Array:
-    """``atan2`` for the influence coefficients.
+def _atan2(y: jax.Array, x: jax.Array, scale: float = 1.0, fused: bool = False) -> jax.Array:
+    """``scale * atan2(y, x)`` for the influence coefficients.
 
     float32: a polynomial after reduction to ``[0, 1]`` (about ten times faster than XLA's CPU
-    ``atan2``, which dominated the matrix build, and as accurate to float32 round-off). Other
-    dtypes: ``jnp.arctan2`` (the polynomial's 1e-9 would show in float64).
+    ``atan2``, which dominated the matrix build, and as accurate to float32 round-off), with
+    ``scale`` folded into its coefficients and the sign. Other dtypes: ``jnp.arctan2`` (the
+    polynomial's 1e-9 would show in float64).
+
+    ``fused``: written so that XLA:CPU fuses all of it with its inputs and its consumer into one
+    loop: the reduction divides through a reciprocal with one use (XLA keeps a divide with
+    several uses out of the fusion of its consumer, which then costs another pass over the
+    matrix). The reciprocal overflows where ``max(|x|, |y|)`` is subnormal (below 2^-126), so
+    this is for arguments that never are: the 2-D influence coefficients, products of
+    coordinate differences of at least ~1e-7 (or exact zeros). Else the plain divide.
     """
     if y.dtype != jnp.float32:
-        return jnp.arctan2(y, x)
+        return scale * jnp.arctan2(y, x)
+    k = abs(scale)
     ax, ay = jnp.abs(x), jnp.abs(y)
     hi, lo = jnp.maximum(ax, ay), jnp.minimum(ax, ay)
-    t = lo / jnp.where(hi == 0.0, 1.0, hi)
+    hi = jnp.where(hi == 0.0, 1.0, hi)
+    t = lo * (1.0 / hi) if fused else lo / hi
     s = t * t
-    p = _ATAN_COEFFICIENTS[-1]
+    p = k * _ATAN_COEFFICIENTS[-1]
     for c in _ATAN_COEFFICIENTS[-2::-1]:
-        p = p * s + c
+        p = p * s + k * c
     p = p * t
-    p = jnp.where(ay > ax, 0.5 * math.pi - p, p)
-    p = jnp.where(x < 0.0, math.pi - p, p)
-    return jnp.copysign(p, y)
+    p = jnp.where(ay > ax, k * 0.5 * math.pi - p, p)
+    p = jnp.where(x < 0.0, k * math.pi - p, p)
+    return jnp.copysign(p, y if scale > 0 else -y)
 
 
 def _solve_direct(a: jax.Array, rhs: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -302,8 +319,8 @@ def _solve_refined(a: jax.Array, rhs: jax.Array, group: int) -> tuple[jax.Array,
     return _refine(a, rhs, group, precondition)
 
 
-def _solve_refined_inverse(a: jax.Array, rhs: jax.Array,
-                           group: int) -> tuple[jax.Array, jax.Array]:
+def _solve_refined_inverse(a: jax.Array, rhs: jax.Array, group: int,
+                           heads: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """:func:`_solve_refined` with ``M`` formed explicitly, in XLA operations only.
 
     The inverse of each group's first matrix comes from :func:`_inverse` (Gauss-Jordan with
@@ -313,10 +330,14 @@ def _solve_refined_inverse(a: jax.Array, rhs: jax.Array,
     triangular solves of a 160 x 256 right-hand side took about 16 ms here instead of 0.6 ms).
     The same contract: systems that do not settle within ``_REFINE_STEPS`` are reported, for
     the caller to solve directly. ``M``'s own round-off (about ``cond(a) eps``) only slows the
-    contraction a little; the accuracy is set by the residual ``rhs - a mu``.
+    contraction a little; the accuracy is set by the residual ``rhs - a mu``. ``heads``
+    ``(q, n, n)``: the groups' first matrices, when the caller has built them apart (so that
+    ``a`` has one consumer, see :func:`_coefficients`); else they are sliced from ``a``.
     """
     c, n = a.shape[0], a.shape[-1]
-    inverse = jax.vmap(_inverse)(a.reshape(c // group, group, n, n)[:, 0])  # (q, n, n)
+    if heads is None:
+        heads = a.reshape(c // group, group, n, n)[:, 0]
+    inverse = jax.vmap(_inverse)(heads)  # (q, n, n)
 
     def precondition(r):
         return jnp.einsum("qij,qgjk->qgik", inverse, r)
@@ -408,7 +429,12 @@ def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool,
     # right-hand side exact where the lift is decided (module docstring)
     rhs = -jnp.stack([dxt, dzt], axis=-1)
     if group:
-        mu, converged = _solve_refined_inverse(a, rhs, group)  # (C, n, 2)
+        # the groups' first matrices built again from their nodes (1/group of the work): were
+        # they sliced from ``a``, ``a`` would have two consumers, and XLA would then keep the
+        # divide inside the arctangent out of the fusion that writes ``a`` (a divide is too
+        # dear to duplicate), writing and reading back a second matrix per section
+        heads = _influence(nodes[::group])[0]
+        mu, converged = _solve_refined_inverse(a, rhs, group, heads)  # (C, n, 2)
     else:
         mu, converged = _solve_direct(a, rhs)
 
