@@ -21,6 +21,11 @@ episode), as the median of several repetitions of identical work:
   for Q, random numbers drawn in blocks with NumPy), timed for about 5 s. Before timing, it is
   checked against ``run_steps`` on the same random numbers.
 
+The single run and the baseline are timed in alternating rounds (``ROUNDS``; each a share of the
+single run's repetitions, then a share of the baseline's seconds), so that a change of the
+shared machine's load reaches both sides of the ratio; ``ratio_per_round`` pairs each round's
+median single-run rate with the baseline's rate in the same round.
+
 Steps are counted with the ``steps`` field of ``LearnState`` (steps a block runs after an item
 has met its target are executed but not counted). Two further single-run configurations are
 timed briefly under ``variants``: an annealed epsilon schedule and the thermal reward.
@@ -70,6 +75,7 @@ GOAL_AT = 0.8
 ALPHA, GAMMA = 0.01, 0.7
 BOUNDARY_REWARD = -0.01
 BATCH = 64
+ROUNDS = 5  # alternating rounds of the single run and the baseline
 F = np.float32
 
 
@@ -137,8 +143,9 @@ def fresh_states(problem, batch):
 # --------------------------------------------------------------------------- compiled block
 
 
-def time_learn_batch(spec, problem, params, batch, target, repetitions, seed=0):
-    """Seconds and counted steps of ``repetitions`` identical calls of learn_batch."""
+def learn_batch_timer(spec, problem, params, batch, target, seed=0):
+    """A function that runs ``repetitions`` identical calls of learn_runs (compiled first) and
+    appends their seconds and counted steps to a timing dict."""
     tables = batched(region_tables(problem), 1)
     params = batched(params, batch, 1)
     keys = jax.random.split(jax.random.key(seed), batch).reshape(batch, 1)
@@ -146,15 +153,25 @@ def time_learn_batch(spec, problem, params, batch, target, repetitions, seed=0):
                          jnp.ones((batch, 1), jnp.int32))  # compiles
     jax.block_until_ready(warm)
     targets = jnp.full((batch, 1), target, jnp.int32)
-    seconds, steps, episodes = [], [], []
-    for _ in range(repetitions):
-        state = fresh_states(problem, batch)
-        start = time.perf_counter()
-        out = jax.block_until_ready(ql.learn_runs(spec, tables, params, state, keys, targets))
-        seconds.append(time.perf_counter() - start)
-        steps.append(int(np.asarray(out.steps, np.int64).sum()))
-        episodes.append(int(np.asarray(out.episodes, np.int64).sum()))
-    return dict(seconds=seconds, steps=steps, episodes=episodes)
+    timing = dict(seconds=[], steps=[], episodes=[])
+
+    def run(repetitions):
+        for _ in range(repetitions):
+            state = fresh_states(problem, batch)
+            start = time.perf_counter()
+            out = jax.block_until_ready(ql.learn_runs(spec, tables, params, state, keys,
+                                                      targets))
+            timing["seconds"].append(time.perf_counter() - start)
+            timing["steps"].append(int(np.asarray(out.steps, np.int64).sum()))
+            timing["episodes"].append(int(np.asarray(out.episodes, np.int64).sum()))
+        return timing
+
+    return run
+
+
+def time_learn_batch(spec, problem, params, batch, target, repetitions, seed=0):
+    """Seconds and counted steps of ``repetitions`` identical calls of learn_runs."""
+    return learn_batch_timer(spec, problem, params, batch, target, seed)(repetitions)
 
 
 def time_run_steps(spec, problem, params, n_steps, repetitions):
@@ -245,19 +262,34 @@ def check_baseline(problem, n_steps):
     )
 
 
-def time_baseline(problem, seconds_wanted, block=20_000, seed=0):
+def baseline_timer(problem, block=20_000, seed=0):
+    """A function that runs the NumPy baseline in blocks of ``block`` steps for at least the
+    given seconds, continuing the same learning run from call to call, and appends the blocks'
+    seconds and steps to a timing dict."""
     rng = np.random.default_rng(seed)
     v = problem["grid"].size
     q, visits, carry = np.zeros((v, 4), F), np.zeros(v, np.int64), [-1, 0, 0]
-    seconds, steps = [], []
-    while sum(seconds) < seconds_wanted:
-        start = time.perf_counter()
-        uniforms = rng.random(block, dtype=F)
-        start_uniforms = rng.random(block, dtype=F)  # at most one episode a step
-        numpy_steps(problem, q, visits, carry, uniforms, start_uniforms)
-        seconds.append(time.perf_counter() - start)
-        steps.append(block)
-    return dict(seconds=seconds, steps=steps, episodes=carry[2])
+    timing = dict(seconds=[], steps=[], episodes=0)
+
+    def run(seconds_wanted):
+        spent = 0.0
+        while spent < seconds_wanted:
+            start = time.perf_counter()
+            uniforms = rng.random(block, dtype=F)
+            start_uniforms = rng.random(block, dtype=F)  # at most one episode a step
+            numpy_steps(problem, q, visits, carry, uniforms, start_uniforms)
+            elapsed = time.perf_counter() - start
+            spent += elapsed
+            timing["seconds"].append(elapsed)
+            timing["steps"].append(block)
+        timing["episodes"] = carry[2]
+        return timing
+
+    return run
+
+
+def time_baseline(problem, seconds_wanted, block=20_000, seed=0):
+    return baseline_timer(problem, block, seed)(seconds_wanted)
 
 
 # --------------------------------------------------------------------------- report
@@ -322,10 +354,20 @@ def main(argv=None) -> dict:
 
     params = learn_params(problem)
     spec = ql.LearnSpec(reward="gradient", block_episodes=episodes)
-    single = time_learn_batch(spec, problem, params, 1, episodes, reps_single)
-    batch = time_learn_batch(spec, problem, params, BATCH, episodes, reps_batch)
     check = check_baseline(problem, check_steps)
-    baseline = time_baseline(problem, baseline_seconds)
+    # The single run and the baseline are timed in alternating rounds, so that the shared
+    # machine's changing load reaches both sides of the ratio alike (ratio_per_round).
+    run_single = learn_batch_timer(spec, problem, params, 1, episodes)
+    run_baseline = baseline_timer(problem)
+    per_round = []
+    for r in range(ROUNDS):
+        first_single, first_base = len(run_single(0)["seconds"]), len(run_baseline(0)["seconds"])
+        single = run_single(reps_single // ROUNDS + (r < reps_single % ROUNDS))
+        baseline = run_baseline(baseline_seconds / ROUNDS)
+        part = {key: single[key][first_single:] for key in ("seconds", "steps")}
+        base_steps = sum(baseline["steps"][first_base:])
+        per_round.append(rate(part) / (base_steps / sum(baseline["seconds"][first_base:])))
+    batch = time_learn_batch(spec, problem, params, BATCH, episodes, reps_batch)
 
     # Variants, single run through run_steps on a fixed number of steps: constant epsilon
     # (control), epsilon annealed from 1 to 0.1 over 50 episodes, and the thermal reward.
@@ -347,10 +389,12 @@ def main(argv=None) -> dict:
         "steps_per_second_baseline": baseline_rate,
         "ratio_single_vs_baseline": single_rate / baseline_rate,
         "ratio_batch_vs_single": batch_rate / single_rate,
+        "ratio_per_round": per_round,
+        "ratio_median_of_rounds": statistics.median(per_round),
         "grid": list(problem["shape"]),
         "batch": BATCH,
         "repetitions": {"single": reps_single, "batch": reps_batch,
-                        "baseline_blocks": len(baseline["seconds"])},
+                        "baseline_blocks": len(baseline["seconds"]), "rounds": ROUNDS},
         "timings": {
             "single": single,
             "batch": batch,

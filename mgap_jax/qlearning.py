@@ -170,7 +170,7 @@ def uniform_index(u, n):
 # are updated between two runs of the loop.
 _VISITS = 0
 _LEARNED_EXTRA = 1
-_METRIC, _GOAL, _SINK = 0, 1, 2
+_METRIC, _GOAL, _SINK, _EDGES = 0, 1, 2, 3
 
 
 def _learned_rows(state: LearnState):
@@ -178,9 +178,24 @@ def _learned_rows(state: LearnState):
     return jnp.concatenate([state.q, visits], axis=1)
 
 
+def _edge_bits(tables: RegionTables):
+    """Per vertex, bit ``a`` set where action ``a`` would leave the region (action ``2k`` steps
+    down axis ``k``, ``2k + 1`` up), so that a step tests its move with a shift instead of an
+    integer division by the axis's stride (tens of cycles on the step's critical path)."""
+    vertex = jnp.arange(tables.metric.shape[0], dtype=jnp.int32)
+    bits = jnp.zeros_like(vertex)
+    for k in range(tables.shape.shape[0]):
+        coord = (vertex // tables.strides[k]) % tables.shape[k]
+        bits = (bits | jnp.where(coord == 0, 1 << (2 * k), 0)
+                | jnp.where(coord == tables.shape[k] - 1, 1 << (2 * k + 1), 0))
+    return bits
+
+
 def _fixed_rows(tables: RegionTables, dtype):
+    # the edge bits (at most 2^8 for four axes) are exact in any float type
     return jnp.stack(
-        [tables.metric.astype(dtype), tables.goal.astype(dtype), tables.sink.astype(dtype)],
+        [tables.metric.astype(dtype), tables.goal.astype(dtype), tables.sink.astype(dtype),
+         _edge_bits(tables).astype(dtype)],
         axis=1,
     )
 
@@ -263,12 +278,11 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnP
     axis = action // 2
     direction = 2 * (action % 2) - 1
     stride = _select(tables.strides, axis)
-    size = _select(tables.shape, axis)
-    moved_coord = (position // stride) % size + direction
-    hit = (moved_coord < 0) | (moved_coord >= size)
+    fixed_here = fixed[position]
+    hit = ((fixed_here[_EDGES].astype(jnp.int32) >> action) & 1) == 1
     following = jnp.where(hit, position, position + direction * stride)
     learned_there = carry.rows[following]
-    here, there = (fixed[position], None), (fixed[following], None)
+    here, there = (fixed_here, None), (fixed[following], None)
     if spec.reward == "thermal":
         here, there = (here[0], distance[position]), (there[0], distance[following])
     done = (there[0][_GOAL] > 0) & ~hit
