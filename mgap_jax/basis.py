@@ -386,7 +386,9 @@ def _lsq_mse(phi, ys, m_true):
         tol = eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
         coef = (u.T @ ys.T) * (s > tol)[:, None]
         resid = ys - (u @ coef).T
-        return jnp.mean(resid * resid, axis=1)
+        # rank n: the fit interpolates every point, its error is 0 (not the round-off of the
+        # product above, which would rank exact fits by noise; FitnessPlan gives 0 too)
+        return jnp.where(jnp.all(s > tol), 0.0, jnp.mean(resid * resid, axis=1))
     r = jnp.linalg.qr(jnp.concatenate([phi, ys.T], axis=1), mode="r")
     r11, r12, r22 = r[:m, :m], r[:m, m:], r[m:, m:]
     u, s, _ = jnp.linalg.svd(r11)
@@ -532,8 +534,10 @@ def feasible_mask(
     )
 
 
-@functools.partial(jax.jit, static_argnames=("max_gene", "max_basis", "allow_underdetermined"))
-def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined):
+@functools.partial(jax.jit,
+                   static_argnames=("max_gene", "max_basis", "allow_underdetermined", "families"))
+def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined,
+                 families=tuple(range(N_FAMILIES))):
     n, ndim = x.shape
     n_sets = ys.shape[0]
     box = _box_of(x)
@@ -542,7 +546,7 @@ def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined):
     scale = box.rbf_scale()
     out = jnp.full((n_sets, N_GENOMES), jnp.inf, x.dtype)
 
-    for family in range(N_FAMILIES):
+    for family in families:
         bs = [
             b
             for b in range(N_SIZES)
@@ -620,11 +624,205 @@ def fitness_tables(
         max_basis=max_basis,
         allow_underdetermined=bool(allow_underdetermined),
     )
-    if size_penalty:
-        ndim = x.shape[1]
-        params = jnp.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], table.dtype)
-        table = table + float(size_penalty) * params
-    return table
+    return _penalised(table, size_penalty, x.shape[1])
+
+
+@functools.partial(jax.jit, static_argnames=("family", "width"))
+def _rbf_design(u, scale, b, *, family: int, width: int):
+    return _rbf_columns(family, u, scale, b, width)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _design_of(index: int, lo, hi, x):
+    return _design(index, _Box(lo, hi), x)
+
+
+def _penalised(table, size_penalty: float, ndim: int):
+    if not size_penalty:
+        return table
+    params = jnp.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], table.dtype)
+    return table + float(size_penalty) * params
+
+
+class FitnessPlan:
+    """:func:`fitness_tables` for many batches of data sets on the same points.
+
+    A least-squares genome's fitness depends on the data only through the projection onto the
+    column space of its design matrix, and that depends on the points alone. The plan takes each
+    least-squares genome's design matrix apart once (QR, then the SVD of the triangular factor
+    with numpy's cut-off at the working precision, as :func:`fitness_tables` does; in float64 on
+    the host) and keeps an orthonormal basis ``U`` of the kept column space; a batch of data
+    sets then costs one matrix product: ``mse = (|y|^2 - |U^T y|^2) / n``, in float64, where the
+    difference loses about ``1e-16 |y|^2``. Where the kept columns span every point (rank
+    ``n``) the genome fits any data exactly and gets 0; where the rank ``r`` of a wide design
+    (more columns than points) falls short of ``n``, the ``n - r`` dropped singular vectors are
+    kept instead (``mse = |W^T y|^2 / n``). The nested families (polynomial and trigonometric
+    sizes up to ``n`` columns) share one ``Q``: each size of full rank reads a prefix sum of
+    ``|Q^T y|^2``. The interpolation families have nothing to factorise and are computed as in
+    :func:`fitness_tables`.
+
+    A pause of the GA with the same points (every pause of a level) then costs a fraction of a
+    second instead of the factorisations. Build it with :meth:`build`, which returns ``None``
+    when the kept bases would take more than ``max_bytes`` (then use :func:`fitness_tables`).
+    Fitnesses agree with :func:`fitness_tables` to its float32 round-off.
+    """
+
+    def __init__(self, x, *, max_gene=15, max_basis=None, allow_underdetermined=True,
+                 size_penalty=0.0, max_bytes: float = 1 << 30):
+        x_np = np.asarray(x)
+        n_points = x_np.shape[0] if x_np.ndim in (1, 2) else 0
+        self.x, _ = _prepare(x, np.zeros((1, n_points)), multi=True)
+        self.n, self.ndim = (int(v) for v in self.x.shape)
+        self.options = dict(max_gene=int(max_gene),
+                            max_basis=None if max_basis is None else int(max_basis),
+                            allow_underdetermined=bool(allow_underdetermined))
+        self.size_penalty = float(size_penalty)
+        self.fits_budget = True
+        self._prefix: list[tuple[np.ndarray, list[tuple[int, int]]]] = []
+        self._span: list[tuple[int, np.ndarray]] = []
+        self._complement: list[tuple[int, np.ndarray]] = []
+        self._exact: list[int] = []
+        self._factorise(max_bytes)
+        if self.fits_budget:
+            self._join()
+
+    @classmethod
+    def build(cls, x, **options) -> FitnessPlan | None:
+        plan = cls(x, **options)
+        return plan if plan.fits_budget else None
+
+    @property
+    def nbytes(self) -> int:
+        return int(sum(q.nbytes for q, _ in self._prefix) + self._u.nbytes + self._w.nbytes)
+
+    def _feasible(self, family: int) -> list[int]:
+        return [b for b in range(N_SIZES)
+                if _feasible(family, b, self.n, self.ndim, **self.options)]
+
+    def _factorise(self, max_bytes: float) -> None:
+        n = self.n
+        eps = float(jnp.finfo(self.x.dtype).eps)
+        box = _box_of(self.x)
+        # a wide design's rank from the eigenvalues of phi phi^T (s^2, to about 1e-16 s_max^2:
+        # enough to place float32's cut-off, 1e-7 max(n, m) s_max, four times faster than QR
+        # and SVD); at float64's cut-off only the SVD can tell
+        gram = self.x.dtype == jnp.float32
+        used = 0
+        widest = {f: n_basis(f * N_SIZES + max(self._feasible(f), default=0), self.ndim)
+                  for f in _RBF_FAMILIES}
+
+        def design(index: int) -> np.ndarray:
+            family, b = divmod(index, N_SIZES)
+            if family in _RBF_FAMILIES:  # one compiled design per family, sliced
+                cols = _rbf_design(box.u(self.x), box.rbf_scale(), b, family=family,
+                                   width=widest[family])
+                return np.asarray(cols, np.float64)[:, :n_basis(index, self.ndim)]
+            return np.asarray(_design_of(index, box.lo, box.hi, self.x), np.float64)
+
+        def keep_of(s: np.ndarray, m: int) -> np.ndarray:
+            return s > eps * max(n, m) * (s[0] if s.size else 0.0)
+
+        def spend(array: np.ndarray) -> bool:
+            nonlocal used
+            used += array.nbytes
+            self.fits_budget = used <= max_bytes
+            return self.fits_budget
+
+        for family in _LSQ_FAMILIES:
+            bs = self._feasible(family)
+            if family in (POLYNOMIAL, TRIGONOMETRIC):
+                nested = [b for b in bs if n_basis(family * N_SIZES + b, self.ndim) <= n]
+                if nested:
+                    q, r = np.linalg.qr(design(family * N_SIZES + max(nested)))
+                    if not spend(q):
+                        return
+                    prefixes = []
+                    for b in nested:
+                        m = n_basis(family * N_SIZES + b, self.ndim)
+                        if keep_of(np.linalg.svd(r[:m, :m], compute_uv=False), m).all():
+                            prefixes.append((family * N_SIZES + b, m))
+                        else:
+                            u, s, _ = np.linalg.svd(r[:m, :m])
+                            basis_ = q[:, :m] @ u[:, keep_of(s, m)]
+                            if not spend(basis_):
+                                return
+                            self._span.append((family * N_SIZES + b, basis_))
+                    self._prefix.append((q, prefixes))
+                bs = [b for b in bs if b not in nested]
+            for b in bs:
+                index = family * N_SIZES + b
+                phi = design(index)
+                m = phi.shape[1]
+                if m <= n:
+                    q, r = np.linalg.qr(phi)
+                    if keep_of(np.linalg.svd(r, compute_uv=False), m).all():
+                        basis_ = q
+                    else:
+                        u, s, _ = np.linalg.svd(r)
+                        basis_ = q @ u[:, keep_of(s, m)]
+                    if not spend(basis_):
+                        return
+                    self._span.append((index, basis_))
+                else:
+                    if gram:
+                        s2, u = np.linalg.eigh(phi @ phi.T)
+                        s, u = np.sqrt(np.maximum(s2[::-1], 0.0)), u[:, ::-1]
+                    else:  # phi = R^T Q^T: its left singular vectors are those of R^T (n, n)
+                        u, s, _ = np.linalg.svd(np.linalg.qr(phi.T, mode="r").T)
+                    keep = keep_of(s, m)
+                    if keep.all():
+                        self._exact.append(index)
+                        continue
+                    dropped = u[:, ~keep]
+                    if not spend(dropped):
+                        return
+                    self._complement.append((index, dropped))
+
+    def _join(self) -> None:
+        def stack(pairs):
+            if not pairs:
+                return np.zeros((self.n, 0)), np.zeros(0, np.intp), []
+            cols = np.concatenate([basis_ for _, basis_ in pairs], axis=1)
+            segment = np.repeat(np.arange(len(pairs)), [basis_.shape[1] for _, basis_ in pairs])
+            return cols, segment, [index for index, _ in pairs]
+
+        self._u, self._u_segment, self._u_index = stack(self._span)
+        self._w, self._w_segment, self._w_index = stack(self._complement)
+        self._span, self._complement = [], []
+
+    def tables(self, ys) -> jax.Array:
+        """Fitness of every genome on the data sets ``ys`` (D, n): (D, 128), as
+        :func:`fitness_tables` on the plan's points."""
+        _, ys_j = _prepare(self.x, ys, multi=True)
+        table = np.array(_tables_impl(self.x, ys_j, **self.options,
+                                      families=_INTERP_FAMILIES), np.float64)
+        y = np.asarray(ys, np.float64)
+        total = np.sum(y * y, axis=1)  # (D,)
+
+        def segment_sums(cols, segment, count):
+            c = y @ cols
+            out = np.zeros((y.shape[0], count))
+            np.add.at(out.T, segment, (c * c).T)
+            return out
+
+        for q, prefixes in self._prefix:
+            c = y @ q
+            cumulative = np.cumsum(c * c, axis=1)
+            for index, m in prefixes:
+                table[:, index] = total - cumulative[:, m - 1]
+        if self._u_index:
+            projected = segment_sums(self._u, self._u_segment, len(self._u_index))
+            table[:, self._u_index] = total[:, None] - projected
+        if self._w_index:
+            table[:, self._w_index] = segment_sums(self._w, self._w_segment,
+                                                   len(self._w_index))
+        table[:, self._exact] = 0.0
+        lsq = np.zeros(N_GENOMES, bool)
+        for family in _LSQ_FAMILIES:
+            lsq[[family * N_SIZES + b for b in self._feasible(family)]] = True
+        table[:, lsq] = np.maximum(table[:, lsq], 0.0) / self.n
+        out = jnp.asarray(table, self.x.dtype)
+        return _penalised(out, self.size_penalty, self.ndim)
 
 
 def fitness_table(x, y, **options) -> jax.Array:

@@ -69,6 +69,7 @@ class GAPolicy:
     _level: int = 0
     _points: np.ndarray | None = None
     _latest: LevelFit | None = None
+    _plan: basis.FitnessPlan | bool | None = None  # of the level's points (False: too big)
     pauses: int = 0
     levels: dict[int, LevelFit] = field(default_factory=dict)
 
@@ -108,6 +109,7 @@ class GAPolicy:
             finer = finer + done.boxes
         self._points = np.concatenate(parts, axis=0)
         self._latest = None
+        self._plan = None  # the fitness plan of these points, built at the first pause
 
     def _data(self, q: np.ndarray) -> np.ndarray:
         """Values ``(B, A, n)`` at the level's points for the current tables ``q (B, R, V, A)``."""
@@ -133,11 +135,18 @@ class GAPolicy:
         dtype = jnp.float64 if self.config.run.dtype == "float64" else jnp.float32
         x = np.asarray(self._points, dtype)
         ys = np.asarray(ys, dtype)
+        options = dict(max_gene=ga.max_gene, max_basis=ga.max_basis or None,
+                       allow_underdetermined=ga.allow_underdetermined,
+                       size_penalty=ga.size_penalty)
         try:
-            tables = basis.fitness_tables(
-                x, ys, max_gene=ga.max_gene, max_basis=ga.max_basis or None,
-                allow_underdetermined=ga.allow_underdetermined, size_penalty=ga.size_penalty,
-            )
+            # every pause of a level fits the same points: their factorisations are kept
+            # (basis.FitnessPlan), unless they would take more memory than it allows
+            if self._plan is None:
+                self._plan = basis.FitnessPlan.build(x, **options) or False
+            if self._plan:
+                tables = self._plan.tables(ys)
+            else:
+                tables = basis.fitness_tables(x, ys, **options)
             # per run, from the run's own key: results do not depend on the batch
             keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, 3), n_actions))(
                 jnp.asarray(key)[:, 0]

@@ -210,6 +210,58 @@ def test_nested_families_on_rank_deficient_grid_data_match_numpy_lstsq(x64):
                                        atol=1e-13 * np.mean(y**2), err_msg=f"{family} {b}")
 
 
+def test_fitness_plan_matches_numpy_lstsq(x64):
+    """The plan's projections (bases factorised once, then one product per batch) against
+    numpy's truncated least squares: an 11 x 11 grid (nested families rank deficient at high
+    orders, RBFs with up to 289 centres for 121 points) and several data sets at once."""
+    axis = np.linspace(-1.0, 2.0, 11)
+    x = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+    rng = np.random.default_rng(3)
+    ys = np.stack([np.exp(-x[:, 0] ** 2) * np.sin(2 * x[:, 1]),
+                   x[:, 0] * x[:, 1] + rng.normal(0, 0.05, len(x))])
+    plan = B.FitnessPlan(x, max_gene=15)
+    table = np.asarray(plan.tables(ys))
+    again = np.asarray(plan.tables(2.0 * ys))  # the same bases serve every batch
+    np.testing.assert_allclose(again, 4.0 * table, rtol=1e-9, atol=1e-15)
+    for family in (0, 1, 4, 5, 6, 7):
+        for b in range(16):
+            phi = _np_design(family, b, x)
+            for d, y in enumerate(ys):
+                ref = np.mean((y - phi @ np.linalg.lstsq(phi, y, rcond=None)[0]) ** 2)
+                # near numpy's cut-off (wide Gaussian and multiquadric designs) the two SVDs
+                # may keep a different singular value: differences of 1e-9 of the data's power
+                np.testing.assert_allclose(table[d, _index(family, b)], ref, rtol=1e-6,
+                                           atol=1e-8 * np.mean(y**2),
+                                           err_msg=f"{family} {b} {d}")
+    one_shot = np.asarray(B.fitness_tables(x, ys))
+    interpolation = [_index(f, b) for f in (2, 3) for b in range(16)]
+    np.testing.assert_array_equal(table[:, interpolation], one_shot[:, interpolation])
+
+
+def test_fitness_plan_float32_agrees_with_fitness_tables():
+    """float32 data on a 3-D grid with wide RBF designs (more centres than points, some of
+    full rank and some not at float32's cut-off), caps and a size penalty: the same table as
+    the one-shot path to its round-off, the same infinite entries, the same best genome."""
+    axes = [np.linspace(0.0, 1.0, 6), np.linspace(0.0, 2.0, 5), np.linspace(0.0, 1.0, 4)]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+    rng = np.random.default_rng(4)
+    ys = (np.sin(2 * x[:, 0] + x[:, 1])[None] * rng.uniform(0.5, 2.0, (5, 1))
+          + rng.normal(0, 0.01, (5, len(x)))).astype(np.float32)
+    options = dict(max_gene=6, max_basis=200, size_penalty=1e-6)
+    plan = B.FitnessPlan.build(x, **options)
+    assert plan is not None and plan.nbytes > 0
+    got = np.asarray(plan.tables(ys))
+    want = np.asarray(B.fitness_tables(x, ys, **options))
+    assert got.dtype == want.dtype == np.float32
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    finite = np.isfinite(want)
+    scale = np.mean(ys.astype(np.float64) ** 2, axis=1, keepdims=True) * np.ones_like(want)
+    error = np.abs(got[finite].astype(np.float64) - want[finite])
+    assert np.all(error <= 2e-3 * np.abs(want[finite]) + 1e-5 * scale[finite]), error.max()
+    np.testing.assert_array_equal(got.argmin(axis=1), want.argmin(axis=1))
+    assert B.FitnessPlan.build(x, max_gene=6, max_bytes=1000) is None  # over the budget
+
+
 @pytest.mark.parametrize("index", [_index(0, 4), _index(1, 3), _index(3, 5), _index(6, 4)])
 def test_fit_many_equals_one_fit_per_data_set(x64, index):
     rng = np.random.default_rng(13)

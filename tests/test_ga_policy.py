@@ -51,8 +51,11 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
         np.testing.assert_allclose(fit.fitness[0, a], table[index], rtol=1e-4, atol=1e-9)
         alone = basis.fit(x.astype(np.float32), q[0, :, a].astype(np.float32), index)
         np.testing.assert_allclose(out[0, 0, : len(x), a], alone.predict(x), rtol=1e-3, atol=1e-4)
+        # (exact fits of wide designs are minimum-norm solutions of ill-conditioned systems:
+        # one data set alone and four together differ by float32 round-off times their
+        # condition)
         np.testing.assert_allclose(fit.fits[0][a].predict(x), alone.predict(x), rtol=1e-5,
-                                   atol=1e-6)
+                                   atol=1e-5)
     assert fit.stored_numbers[0] == sum(basis.n_parameters(int(g), 2) for g in fit.genomes[0])
     assert fit.data_points == len(x)
 
