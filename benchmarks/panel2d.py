@@ -55,20 +55,10 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from _devices import force_cpu_devices
 
-def _devices_from_argv() -> int:
-    for i, arg in enumerate(sys.argv):
-        if arg == "--devices" and i + 1 < len(sys.argv):
-            return int(sys.argv[i + 1])
-        if arg.startswith("--devices="):
-            return int(arg.split("=", 1)[1])
-    return os.cpu_count() or 1
-
-
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    # before JAX starts: one CPU device per core, so that the chunks can use every core
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_"
-                               f"device_count={_devices_from_argv()}").strip()
+force_cpu_devices()  # before JAX starts: one CPU device per core, so that the chunks can
+# use every core
 
 if "OPENBLAS_NUM_THREADS" not in os.environ:
     # before NumPy and SciPy load OpenBLAS: one thread for the baseline's (and our direct

@@ -47,21 +47,10 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-
-def _devices_from_argv() -> int:
-    for i, arg in enumerate(sys.argv):
-        if arg == "--devices" and i + 1 < len(sys.argv):
-            return int(sys.argv[i + 1])
-        if arg.startswith("--devices="):
-            return int(arg.split("=", 1)[1])
-    return os.cpu_count() or 1
-
-
 if __name__ == "__main__":  # before JAX, NumPy and SciPy start (not when a test imports this)
-    if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-        # one CPU device per core, so that the chunks can use every core
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_"
-                                   f"platform_device_count={_devices_from_argv()}").strip()
+    from _devices import force_cpu_devices
+
+    force_cpu_devices()  # one CPU device per core, so that the chunks can use every core
     # one OpenBLAS thread for the one-at-a-time solves: its threads made LAPACK up to 50 times
     # slower while the shared cores were busy
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

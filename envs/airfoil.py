@@ -155,52 +155,74 @@ class AirfoilConfig:
     cache: bool = True
 
 
-class AirfoilProblem(GridProblem):
-    """Morph a NACA 4-digit section until its coefficients meet the goal (Ch. VIII)."""
+class TableProblem(GridProblem):
+    """A problem whose states are some of a fixed set of shape parameters (the others held at
+    the config's values), whose features are a table of coefficients computed once per set of
+    points and cached on disk, and whose goal is a conjunction of conditions on them: the
+    airfoil and the wing. Subclasses set the class attributes and :meth:`_compute` (the
+    physics) and :meth:`_cache_key` (what besides the points decides the table)."""
 
-    name = "airfoil"
+    STATES: tuple[str, ...]
+    UNITS: Mapping[str, str]
+    LIMITS: Mapping[str, tuple[float, float]]
+    LIMITS_TABLE: str  # where the limits come from, for the messages
+    COEFFICIENTS: tuple[str, ...]
+    EXAMPLE: str  # the coefficient of the example in the goal's messages
+    CACHE: str  # the cache's folder under mgap-jax
+    CACHE_VERSION: int
 
-    def __init__(self, config: AirfoilConfig):
+    def _states(self, config) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Check the states and the fixed values against the limits; the states' bounds."""
         self.config = config
         self.state_names = tuple(config.states)
-        self.state_units = tuple(UNITS[s] for s in config.states)
+        self.state_units = tuple(self.UNITS[s] for s in config.states)
         n = len(config.states)
         for key in ("spacing", "lower", "upper"):
             value = getattr(config, key)
             if value is not None and len(value) != n:
                 raise ConfigError(f"problem.{key}: expected {n} values (one per state "
                                   f"{', '.join(config.states)}), got {len(value)}")
-        lower = config.lower or tuple(LIMITS[s][0] for s in config.states)
-        upper = config.upper or tuple(LIMITS[s][1] for s in config.states)
+        lower = config.lower or tuple(self.LIMITS[s][0] for s in config.states)
+        upper = config.upper or tuple(self.LIMITS[s][1] for s in config.states)
         for i, state in enumerate(config.states):
-            lo, hi = LIMITS[state]
+            lo, hi = self.LIMITS[state]
             if not lo <= lower[i] < upper[i] <= hi:
                 raise ConfigError(
-                    f"problem.lower/upper: {state} must lie in {lo:g}..{hi:g} {UNITS[state]} "
-                    f"(Table XV) with lower < upper, got {lower[i]:g}..{upper[i]:g}"
+                    f"problem.lower/upper: {state} must lie in {lo:g}..{hi:g} "
+                    f"{self.UNITS[state]} ({self.LIMITS_TABLE}) with lower < upper, got "
+                    f"{lower[i]:g}..{upper[i]:g}"
                 )
-        for state in STATES:
+        for state in self.STATES:
             if state in config.states:
                 continue
-            lo, hi = LIMITS[state]
+            lo, hi = self.LIMITS[state]
             value = getattr(config, state)
             if not lo <= value <= hi:
                 raise ConfigError(f"problem.{state}: expected a fixed {state} in {lo:g}..{hi:g} "
-                                  f"{UNITS[state]} (Table XV), got {value:g}")
+                                  f"{self.UNITS[state]} ({self.LIMITS_TABLE}), got {value:g}")
+        return lower, upper
+
+    def _level1(self, lower, upper) -> Grid:
+        """Set the limits and the spacing; the level-1 grid."""
         self.lower = tuple(float(v) for v in lower)
         self.upper = tuple(float(v) for v in upper)
-        self.spacing = tuple(float(h) for h in config.spacing)
+        self.spacing = tuple(float(h) for h in self.config.spacing)
         try:
-            Grid.make(self.lower, self.upper, self.spacing)
+            return Grid.make(self.lower, self.upper, self.spacing)
         except ValueError as error:
             raise ConfigError(f"problem.{error}") from None
+
+    def _goals(self, level1: Grid) -> None:
+        """Parse the goal's conditions (extremes from the level-1 table) and set the goal."""
+        config = self.config
         if not config.goal:
             raise ConfigError("problem.goal: expected at least one condition")
-        self.conditions = tuple(parse_condition(text, f"problem.goal[{i}]")
-                                for i, text in enumerate(config.goal))
+        self.conditions = tuple(
+            parse_condition(text, f"problem.goal[{i}]", self.COEFFICIENTS, self.EXAMPLE)
+            for i, text in enumerate(config.goal))
         if any(c.extreme is not None for c in self.conditions):
-            level1 = Grid.make(self.lower, self.upper, self.spacing).vertices()
-            self.conditions = resolve_extremes(self.conditions, self.coefficients(level1))
+            self.conditions = resolve_extremes(self.conditions,
+                                               self.coefficients(level1.vertices()))
         primary = self.conditions[0]
         self.goal = Goal(value=primary.value, range=primary.range or 1.0, kind=primary.kind)
         self.goal_factor = config.goal_factor
@@ -210,41 +232,40 @@ class AirfoilProblem(GridProblem):
     # ------------------------------------------------------------------ physics
 
     def parameters(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        """The four section parameters at ``points (n, N)`` (fixed ones broadcast)."""
+        """Every shape parameter at ``points (n, N)`` (fixed ones broadcast)."""
         points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
         out = {}
-        for state in STATES:
+        for state in self.STATES:
             if state in self.state_names:
                 out[state] = points[:, self.state_names.index(state)]
             else:
                 out[state] = np.full(points.shape[0], float(getattr(self.config, state)))
         return out
 
+    def _compute(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def _cache_key(self) -> tuple:
+        raise NotImplementedError
+
     def coefficients(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        """cl, cd, cm_le and cm_c4 at ``points`` (cached on disk per table)."""
+        """The coefficient table at ``points`` (cached on disk per table)."""
         points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
         path = self._cache_path(points) if self.config.cache else None
         if path is not None and path.is_file():
             try:
                 with np.load(path) as stored:
-                    return {k: stored[k] for k in COEFFICIENTS}
+                    return {k: stored[k] for k in self.COEFFICIENTS}
             except (OSError, ValueError, KeyError):
                 pass  # a damaged cache entry is recomputed
-        from . import panel2d
-
-        p = self.parameters(points)
-        result = panel2d.coefficients(
-            p["thickness"], p["camber"], p["location"], p["alpha"],
-            n_panels=self.config.n_panels, closed_te=self.config.closed_te, with_cp=False,
-        )
-        table = {k: np.asarray(_field(result, k), np.float64) for k in COEFFICIENTS}
+        table = self._compute(points)
         if path is not None:
             _save_atomically(path, table)
         return table
 
     def features(self, points: np.ndarray) -> dict[str, np.ndarray]:
         table = self.coefficients(points)
-        n = len(table["cl"])
+        n = len(table[self.COEFFICIENTS[0]])
         return {"metric": table[self.metric_name], "sink": np.zeros(n, bool), **table}
 
     def goal_mask(self, features: Mapping[str, np.ndarray], goal_range: float) -> np.ndarray:
@@ -263,18 +284,48 @@ class AirfoilProblem(GridProblem):
 
     def _cache_path(self, points: np.ndarray) -> Path:
         digest = hashlib.sha256()
-        digest.update(f"v{_CACHE_VERSION}".encode())
-        digest.update(repr((self.state_names, self.config.n_panels, self.config.closed_te,
-                            [getattr(self.config, s) for s in STATES
-                             if s not in self.state_names])).encode())
+        digest.update(f"v{self.CACHE_VERSION}".encode())
+        digest.update(repr(self._cache_key()).encode())
         digest.update(np.ascontiguousarray(points).tobytes())
         base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        return base / "mgap-jax" / "airfoil" / f"{digest.hexdigest()[:32]}.npz"
+        return base / "mgap-jax" / self.CACHE / f"{digest.hexdigest()[:32]}.npz"
 
     def describe(self) -> dict[str, Any]:
         out = super().describe()
         out["goal_conditions"] = [c.text() for c in self.conditions]
-        out["fixed"] = {s: getattr(self.config, s) for s in STATES if s not in self.state_names}
+        out["fixed"] = {s: getattr(self.config, s) for s in self.STATES
+                        if s not in self.state_names}
+        return out
+
+
+class AirfoilProblem(TableProblem):
+    """Morph a NACA 4-digit section until its coefficients meet the goal (Ch. VIII)."""
+
+    name = "airfoil"
+    STATES, UNITS, LIMITS, LIMITS_TABLE = STATES, UNITS, LIMITS, "Table XV"
+    COEFFICIENTS, EXAMPLE = COEFFICIENTS, "cl"
+    CACHE, CACHE_VERSION = "airfoil", _CACHE_VERSION
+
+    def __init__(self, config: AirfoilConfig):
+        lower, upper = self._states(config)
+        self._goals(self._level1(lower, upper))
+
+    def _compute(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        from . import panel2d
+
+        p = self.parameters(points)
+        result = panel2d.coefficients(
+            p["thickness"], p["camber"], p["location"], p["alpha"],
+            n_panels=self.config.n_panels, closed_te=self.config.closed_te, with_cp=False,
+        )
+        return {k: np.asarray(_field(result, k), np.float64) for k in COEFFICIENTS}
+
+    def _cache_key(self) -> tuple:
+        return (self.state_names, self.config.n_panels, self.config.closed_te,
+                [getattr(self.config, s) for s in STATES if s not in self.state_names])
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
         out["n_panels"] = self.config.n_panels
         out["trailing_edge"] = "closed" if self.config.closed_te else "open"
         return out

@@ -241,11 +241,11 @@ def _host_array(name: str, value: ArrayLike) -> np.ndarray:
 
 
 def _first(arr: np.ndarray, bad: np.ndarray) -> str:
-    """A short description of the first offending value(s)."""
-    values = np.asarray(arr)[np.asarray(bad)]
-    count = values.size
-    text = f"{float(values.flat[0]):g}" if count else "?"
-    return text if count <= 1 else f"{text} (and {count - 1} more)"
+    """The first offending value, with the count of the others (``bad`` may be the broadcast
+    shape of several inputs)."""
+    values = np.broadcast_to(arr, np.shape(bad))[np.asarray(bad)]
+    text = f"{float(values.flat[0]):g}" if values.size else "?"
+    return text if values.size <= 1 else f"{text} (and {values.size - 1} more)"
 
 
 def validate(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike = 0.4,

@@ -23,20 +23,16 @@ off).
 
 from __future__ import annotations
 
-import hashlib
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mgap_jax.config import ConfigError, check, from_mapping
-from mgap_jax.grids import Grid
-from mgap_jax.problem import Goal, GridProblem, problem_section
+from mgap_jax.problem import problem_section
 
-from .airfoil import _save_atomically, parse_condition, resolve_extremes
+from .airfoil import TableProblem
 
 STATES = ("span", "root_chord", "tip_chord", "sweep")
 UNITS = {"span": "m", "root_chord": "m", "tip_chord": "m", "sweep": "deg"}
@@ -96,40 +92,18 @@ class WingConfig:
     cache: bool = True
 
 
-class WingProblem(GridProblem):
+class WingProblem(TableProblem):
     """Morph a wing's planform until its lift-to-drag ratio meets the goal (Ch. IX)."""
 
     name = "wing"
+    STATES, UNITS, LIMITS, LIMITS_TABLE = STATES, UNITS, LIMITS, "Table XXXIII"
+    COEFFICIENTS, EXAMPLE = COEFFICIENTS, "CL_CD"
+    CACHE, CACHE_VERSION = "wing", _CACHE_VERSION
 
     def __init__(self, config: WingConfig):
         from . import wingmesh
 
-        self.config = config
-        self.state_names = tuple(config.states)
-        self.state_units = tuple(UNITS[s] for s in config.states)
-        n = len(config.states)
-        for key in ("spacing", "lower", "upper"):
-            value = getattr(config, key)
-            if value is not None and len(value) != n:
-                raise ConfigError(f"problem.{key}: expected {n} values (one per state "
-                                  f"{', '.join(config.states)}), got {len(value)}")
-        lower = config.lower or tuple(LIMITS[s][0] for s in config.states)
-        upper = config.upper or tuple(LIMITS[s][1] for s in config.states)
-        for i, state in enumerate(config.states):
-            lo, hi = LIMITS[state]
-            if not lo <= lower[i] < upper[i] <= hi:
-                raise ConfigError(
-                    f"problem.lower/upper: {state} must lie in {lo:g}..{hi:g} {UNITS[state]} "
-                    f"(Table XXXIII) with lower < upper, got {lower[i]:g}..{upper[i]:g}"
-                )
-        for state in STATES:
-            if state in config.states:
-                continue
-            lo, hi = LIMITS[state]
-            value = getattr(config, state)
-            if not lo <= value <= hi:
-                raise ConfigError(f"problem.{state}: expected a fixed {state} in {lo:g}..{hi:g} "
-                                  f"{UNITS[state]} (Table XXXIII), got {value:g}")
+        lower, upper = self._states(config)
         self.n_chord = config.n_chord if config.n_chord is not None else DEFAULT_MESH[0]
         self.n_span = config.n_span if config.n_span is not None else DEFAULT_MESH[1]
         try:
@@ -139,50 +113,12 @@ class WingProblem(GridProblem):
                               n_chord=self.n_chord, n_span=self.n_span)
         except ValueError as error:
             raise ConfigError(f"problem.{error}") from None
-        self.lower = tuple(float(v) for v in lower)
-        self.upper = tuple(float(v) for v in upper)
-        self.spacing = tuple(float(h) for h in config.spacing)
-        try:
-            level1 = Grid.make(self.lower, self.upper, self.spacing)
-        except ValueError as error:
-            raise ConfigError(f"problem.{error}") from None
-        if not config.goal:
-            raise ConfigError("problem.goal: expected at least one condition")
-        self.conditions = tuple(
-            parse_condition(text, f"problem.goal[{i}]", COEFFICIENTS, "CL_CD")
-            for i, text in enumerate(config.goal))
-        if any(c.extreme is not None for c in self.conditions):
-            self.conditions = resolve_extremes(self.conditions,
-                                               self.coefficients(level1.vertices()))
-        primary = self.conditions[0]
-        self.goal = Goal(value=primary.value, range=primary.range or 1.0, kind=primary.kind)
-        self.goal_factor = config.goal_factor
-        self.reward = config.reward
-        self.metric_name = primary.coefficient
+        self._goals(self._level1(lower, upper))
 
     # ------------------------------------------------------------------ physics
 
-    def parameters(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        """The four planform parameters at ``points (n, N)`` (fixed ones broadcast)."""
-        points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
-        out = {}
-        for state in STATES:
-            if state in self.state_names:
-                out[state] = points[:, self.state_names.index(state)]
-            else:
-                out[state] = np.full(points.shape[0], float(getattr(self.config, state)))
-        return out
-
-    def coefficients(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        """CL, CDi, CD_pressure, CL_CD and Cm at ``points`` (cached on disk per table)."""
-        points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
-        path = self._cache_path(points) if self.config.cache else None
-        if path is not None and path.is_file():
-            try:
-                with np.load(path) as stored:
-                    return {k: stored[k] for k in COEFFICIENTS}
-            except (OSError, ValueError, KeyError):
-                pass  # a damaged cache entry is recomputed
+    def _compute(self, points: np.ndarray) -> dict[str, np.ndarray]:
+        """CL, CDi, CD_pressure, CL_CD and Cm at ``points``."""
         from . import panel3d
 
         p = self.parameters(points)
@@ -192,49 +128,18 @@ class WingProblem(GridProblem):
             root=tuple(c.root), tip=tuple(c.tip), dihedral_deg=c.dihedral, twist_deg=c.twist,
             alpha_deg=c.alpha, n_chord=self.n_chord, n_span=self.n_span,
         )
-        table = {k: np.asarray(getattr(result, k), np.float64).reshape(-1)
-                 for k in COEFFICIENTS}
-        if path is not None:
-            _save_atomically(path, table)
-        return table
+        return {k: np.asarray(getattr(result, k), np.float64).reshape(-1)
+                for k in COEFFICIENTS}
 
-    def features(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        table = self.coefficients(points)
-        n = len(table["CL"])
-        return {"metric": table[self.metric_name], "sink": np.zeros(n, bool), **table}
-
-    def goal_mask(self, features: Mapping[str, np.ndarray], goal_range: float) -> np.ndarray:
-        """The conjunction of the conditions; band ranges shrink with the primary's."""
-        scale = goal_range / self.goal.range if self.goal.kind == "band" else 1.0
-        mask = np.ones(len(features["metric"]), bool)
-        for cond in self.conditions:
-            values = np.asarray(features[cond.coefficient])
-            if cond.kind == "band":
-                mask &= np.abs(values - cond.value) <= cond.range * scale
-            elif cond.kind == "at_least":
-                mask &= values >= cond.value
-            else:
-                mask &= values <= cond.value
-        return mask
-
-    def _fixed(self) -> list:
+    def _cache_key(self) -> tuple:
         c = self.config
-        return [[getattr(c, s) for s in STATES if s not in self.state_names], list(c.root),
-                list(c.tip), c.dihedral, c.twist, c.alpha, self.n_chord, self.n_span]
-
-    def _cache_path(self, points: np.ndarray) -> Path:
-        digest = hashlib.sha256()
-        digest.update(f"v{_CACHE_VERSION}".encode())
-        digest.update(repr((self.state_names, self._fixed())).encode())
-        digest.update(np.ascontiguousarray(points).tobytes())
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        return base / "mgap-jax" / "wing" / f"{digest.hexdigest()[:32]}.npz"
+        return (self.state_names,
+                [[getattr(c, s) for s in STATES if s not in self.state_names], list(c.root),
+                 list(c.tip), c.dihedral, c.twist, c.alpha, self.n_chord, self.n_span])
 
     def describe(self) -> dict[str, Any]:
         out = super().describe()
         c = self.config
-        out["goal_conditions"] = [cond.text() for cond in self.conditions]
-        out["fixed"] = {s: getattr(c, s) for s in STATES if s not in self.state_names}
         out["sections"] = {"root": list(c.root), "tip": list(c.tip)}
         out.update(dihedral=c.dihedral, twist=c.twist, alpha=c.alpha,
                    mesh={"n_chord": self.n_chord, "n_span": self.n_span,

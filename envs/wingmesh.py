@@ -84,6 +84,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import naca
+from .naca import _first, _host_array
 
 __all__ = [
     "MIN_N_CHORD",
@@ -374,20 +375,3 @@ def validate(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     if span_spacing is not None and span_spacing not in SPACINGS:
         raise ValueError(f"span_spacing: expected one of {', '.join(SPACINGS)}, "
                          f"got {span_spacing!r}")
-
-
-def _host_array(name: str, value: ArrayLike) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected real numbers, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected finite values, got {_first(arr, ~np.isfinite(arr))}")
-    return arr
-
-
-def _first(arr: np.ndarray, bad: np.ndarray) -> str:
-    """The first offending value, with the count of the others."""
-    values = np.broadcast_to(arr, np.shape(bad))[bad]
-    text = f"{float(values.flat[0]):g}" if values.size else "?"
-    return text if values.size <= 1 else f"{text} (and {values.size - 1} more)"

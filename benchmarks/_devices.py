@@ -1,0 +1,27 @@
+"""One XLA CPU device per core for a benchmark, set in ``XLA_FLAGS`` before JAX starts.
+
+``--devices N`` on the benchmark's command line sets the count (default: the core count); a
+count already in ``XLA_FLAGS`` is left alone. Import and call :func:`force_cpu_devices` before
+anything imports JAX.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def devices_from_argv() -> int:
+    for i, arg in enumerate(sys.argv):
+        if arg == "--devices" and i + 1 < len(sys.argv):
+            return int(sys.argv[i + 1])
+        if arg.startswith("--devices="):
+            return int(arg.split("=", 1)[1])
+    return os.cpu_count() or 1
+
+
+def force_cpu_devices() -> None:
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = (
+            f"{flags} --xla_force_host_platform_device_count={devices_from_argv()}".strip())
