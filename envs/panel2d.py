@@ -534,14 +534,21 @@ def _split(core, group: int, devices) -> tuple | None:
     devices = tuple(jax.local_devices() if devices is None else devices)
     if not group or len(devices) < 2:
         return None
-    key = (core.func, tuple(sorted(core.keywords.items())), devices)
+    return _sharded(core, devices, 2), len(devices)
+
+
+def _sharded(core, devices: tuple, n_args: int):
+    """``core`` (a ``partial`` of a compiled core of ``n_args`` chunk arrays) under
+    ``jax.shard_map`` over a mesh of ``devices``, each device on its slice of the leading
+    axis; compiled once per core and device set (panel3d's cores too)."""
+    key = (core.func, tuple(sorted(core.keywords.items())), devices, n_args)
     sharded = _SHARDED.get(key)
     if sharded is None:
         mesh = Mesh(np.array(devices), ("chunks",))
+        specs = P("chunks") if n_args == 1 else (P("chunks"),) * n_args
         sharded = _SHARDED[key] = jax.jit(jax.shard_map(
-            core, mesh=mesh, in_specs=(P("chunks"), P("chunks")), out_specs=P("chunks"),
-            check_vma=False))
-    return sharded, len(devices)
+            core, mesh=mesh, in_specs=specs, out_specs=P("chunks"), check_vma=False))
+    return sharded
 
 
 def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_panels: int,

@@ -163,12 +163,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh
-from jax.sharding import PartitionSpec as P
 from jax.typing import ArrayLike
 
 from . import wingmesh
-from .panel2d import _atan2, _inverse
+from .panel2d import _atan2, _inverse, _sharded
 
 __all__ = [
     "SOLVERS",
@@ -845,9 +843,6 @@ def _chunk_size(chunk: int, total: int) -> int:
     return max(min(_MIN_CHUNK, int(chunk)), 1 << max(total - 1, 0).bit_length())
 
 
-_SHARDED: dict = {}
-
-
 def _split(core, devices) -> tuple | None:
     """``(sharded core, device count)`` running ``core`` on one chunk per device at once, or
     ``None`` for one chunk per call on the default device: the direct solver (LAPACK custom
@@ -855,13 +850,7 @@ def _split(core, devices) -> tuple | None:
     devices = tuple(jax.local_devices() if devices is None else devices)
     if core.keywords.get("solver") != "gmres" or len(devices) < 2:
         return None
-    key = (core.func, tuple(sorted(core.keywords.items())), devices)
-    sharded = _SHARDED.get(key)
-    if sharded is None:
-        mesh = Mesh(np.array(devices), ("chunks",))
-        sharded = _SHARDED[key] = jax.jit(jax.shard_map(
-            core, mesh=mesh, in_specs=P("chunks"), out_specs=P("chunks"), check_vma=False))
-    return sharded, len(devices)
+    return _sharded(core, devices, 1), len(devices)
 
 
 def _run(core, direct, inputs: tuple, size: int, shape: tuple[int, ...], devices
