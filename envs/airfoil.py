@@ -42,7 +42,7 @@ UNITS = {"thickness": "% chord", "camber": "% chord", "location": "x/c", "alpha"
 LIMITS = {"thickness": (10.0, 18.0), "camber": (0.0, 5.0), "location": (0.2, 0.8),
           "alpha": (-5.0, 5.0)}
 COEFFICIENTS = ("cl", "cd", "cm_le", "cm_c4")
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # bump when the panel method's numbers change (2: panel2d one-RHS solve)
 
 _CONDITION = re.compile(
     r"^\s*(?P<name>[A-Za-z_0-9]+)\s*(?P<op>>=|<=|=)\s*(?P<value>[-+0-9.eE]+|max|min)"

@@ -130,6 +130,7 @@ Conventions
 
 from __future__ import annotations
 
+import collections
 import math
 from functools import partial
 from typing import NamedTuple
@@ -152,11 +153,17 @@ __all__ = [
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
 _MIN_CHUNK = 8
-# The refinement solver (_solve_refined): systems per shared inverse, most steps, and the
-# relative update at which a system counts as converged.
+# calls dispatched ahead of the one read back (_run): a few keep the devices busy while the
+# host slices and reads; all of a large grid at once made it about a quarter slower (every
+# call's buffers live at once, and XLA's CPU runtime interleaves the programs)
+_IN_FLIGHT = 2
+# The refinement solver (_solve_refined): systems per shared inverse, most steps, the
+# relative error estimate at which a system counts as converged, and the bounds on the
+# contraction in that estimate.
 _GROUP = 128
 _REFINE_STEPS = 12
-_REFINE_TOL = {"float32": 3e-5, "float64": 1e-12}
+_REFINE_TOL = {"float32": 3e-6, "float64": 1e-13}
+_RHO = (0.05, 0.5)
 SOLVERS = ("refine", "direct")
 
 
@@ -186,11 +193,15 @@ def _influence(nodes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """
     x, z = nodes[..., 0], nodes[..., 1]
     n = x.shape[-1] - 1
-    # vectors from every node k to every collocation point i, (..., n, n + 1), formed from node
-    # differences: a rounded midpoint near x = 1 would move by half an ulp of 1, a sizeable
-    # fraction of the short trailing-edge panels in float32
-    dx = _to_midpoints(x[..., None, :], x)
-    dz = _to_midpoints(z[..., None, :], z)
+    # vector from the first node j of every panel to every collocation point i, (..., n, n),
+    # formed from node differences: a rounded midpoint near x = 1 would move by half an ulp of
+    # 1, a sizeable fraction of the short trailing-edge panels in float32; the vector from the
+    # second node is that minus the panel (the collocation points stay at least half a panel
+    # from every node, so the difference does not cancel)
+    x1 = _from_nodes(_midpoints_exact(x), x[..., None, :-1])
+    z1 = 0.5 * (z[..., :-1, None] + z[..., 1:, None]) - z[..., None, :-1]
+    px = jnp.diff(x, axis=-1)[..., None, :]
+    pz = jnp.diff(z, axis=-1)[..., None, :]
     # the trailing edge: the middle of the (possibly open) gap between the first and last node
     x0, xn = x[..., :1], x[..., -1:]
     z0, zn = z[..., :1], z[..., -1:]
@@ -203,17 +214,33 @@ def _influence(nodes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     # (no influence when the edge is closed)
     gap_upper = _subtended(dxn, dzn, dxt, dzt)
     gap_lower = _subtended(dxt, dzt, dx0, dz0)
-    # angle subtended by panel j (nodes j, j + 1) at point i, 1/2 on the diagonal (one
-    # elementwise expression, so that XLA writes the matrix in a single pass), and the Kutta
-    # condition mu_w = mu_{n-1} - mu_0: the wake column added to the last column and
-    # subtracted from the first
+    # angle subtended by panel j (nodes j, j + 1) at point i, 1/2 on the diagonal: one
+    # elementwise expression, so that XLA writes the matrix in a single pass (the cross
+    # product of the two node vectors is that of the first with the panel)
     row = jnp.arange(n)[:, None]
     col = jnp.arange(n)[None, :]
-    a = _subtended(dx[..., :-1], dz[..., :-1], dx[..., 1:], dz[..., 1:], diagonal=row == col)
-    zero = jnp.zeros((), x.dtype)
-    a = (a + jnp.where(col == 0, (gap_lower - aw)[..., :, None], zero)
-         + jnp.where(col == n - 1, (gap_upper + aw)[..., :, None], zero))
+    a = _subtended(x1, z1, x1 - px, z1 - pz, diagonal=row == col, cross=z1 * px - x1 * pz)
+    # the Kutta condition mu_w = mu_{n-1} - mu_0: the wake column added to the last column
+    # and subtracted from the first, with the gap halves; as updates of the two columns in
+    # place (folded into the expression above, these per-row terms were evaluated for every
+    # entry, a third of the build)
+    a = a.at[..., 0].add(gap_lower - aw).at[..., n - 1].add(gap_upper + aw)
     return a, dxt, dzt
+
+
+def _midpoints_exact(c: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The midpoints of ``c`` ``(..., n + 1)`` as ``hi + lo`` exactly: ``(..., n, 1)`` each."""
+    s = c[..., :-1] + c[..., 1:]
+    b = s - c[..., :-1]
+    lo = (c[..., :-1] - (s - b)) + (c[..., 1:] - b)  # the rounding error of the sum
+    return 0.5 * s[..., None], 0.5 * lo[..., None]
+
+
+def _from_nodes(mid: tuple[jax.Array, jax.Array], origin: jax.Array) -> jax.Array:
+    """``midpoint_i - origin_j`` from :func:`_midpoints_exact`: the difference of nearby
+    values is exact, and the rounding error of the midpoint comes back through ``lo``."""
+    hi, lo = mid
+    return (hi - origin) + lo
 
 
 def _to_midpoints(origin: jax.Array, c: jax.Array) -> jax.Array:
@@ -228,7 +255,8 @@ def _to_midpoints(origin: jax.Array, c: jax.Array) -> jax.Array:
 
 
 def _subtended(x1: jax.Array, z1: jax.Array, x2: jax.Array, z2: jax.Array,
-               diagonal: jax.Array | None = None) -> jax.Array:
+               diagonal: jax.Array | None = None, cross: jax.Array | None = None
+               ) -> jax.Array:
     """Influence ``-(1/2pi) angle`` of a unit doublet panel at a point.
 
     ``(x1, z1)`` and ``(x2, z2)`` are the vectors from the panel's first and second node to the
@@ -237,8 +265,10 @@ def _subtended(x1: jax.Array, z1: jax.Array, x2: jax.Array, z2: jax.Array,
     from inside, 1/2: the two vectors point in opposite directions, and the cross product is
     set to -0 so that the angle is exactly -pi rather than a sign decided by round-off (inside
     the one elementwise expression, so that the matrix is written in a single pass).
+    ``cross``: the cross product ``x1 z2 - z1 x2`` when the caller has a cheaper form of it.
     """
-    cross = x1 * z2 - z1 * x2
+    if cross is None:
+        cross = x1 * z2 - z1 * x2
     if diagonal is not None:
         cross = jnp.where(diagonal, jnp.asarray(-0.0, cross.dtype), cross)
     return _atan2(cross, x1 * x2 + z1 * z2, scale=-_INV_2PI, fused=True)
@@ -298,10 +328,14 @@ def _solve_refined(a: jax.Array, rhs: jax.Array, group: int) -> tuple[jax.Array,
     neighbouring sections the error contracts by the spectral radius of ``I - M a``, about
     1e-3 per 0.3 % of camber and 1e-2 per 0.16 % of thickness at 160 panels, so a few steps
     reach round-off: a product with ``a`` and two triangular solves per step instead of a
-    factorisation per system. A system has converged once its update is below
-    ``_REFINE_TOL`` relative to the solution: its error is then about that times
-    ``rho / (1 - rho)`` for the contraction ``rho``, in float32 the size of the round-off floor
-    ``cond(a) eps`` (about 1e-5 at 160 panels) that a factorisation has too. Steps stop when
+    factorisation per system. A system's error after an update ``dx`` is about
+    ``|dx| rho / (1 - rho)`` (relative to the solution) for the contraction ``rho``; it has
+    converged once that is below ``_REFINE_TOL``, a tenth of the round-off floor
+    ``cond(a) eps`` in float32 (about 3e-5 at 160 panels) that a factorisation has too.
+    ``rho`` is the ratio of the last two updates, clipped to ``_RHO``: the first ratios can
+    understate the contraction that follows by a factor of four for unlike sections, and the
+    upper bound keeps systems at the round-off floor, where the ratio is noise, converged
+    (the first update, with no ratio, takes the upper bound). Steps stop when
     every system of the chunk has converged, or after ``_REFINE_STEPS``; systems that do not
     contract well enough to get there (unlike sections in one group) are reported, and the
     caller solves them directly.
@@ -363,19 +397,24 @@ def _refine(a: jax.Array, rhs: jax.Array, group: int,
                 / jnp.maximum(jnp.max(jnp.abs(x), axis=(-2, -1)), jnp.finfo(a.dtype).tiny))
 
     def going(state):
-        _, change, step = state
-        return (step < _REFINE_STEPS) & jnp.any(change > tol)
+        _, error, _, step = state
+        return (step < _REFINE_STEPS) & jnp.any(error > tol)
 
     def refine(state):
-        x, _, step = state
+        x, _, last, step = state
         dx = precondition(gb - jnp.einsum("qgij,qgjk->qgik", ga, x))
         x = x + dx
-        return x, size(dx, x), step + 1
+        update = size(dx, x)
+        # the error left, update * rho / (1 - rho), with the contraction rho taken from the
+        # last two updates but at least _RHO[0] (the first ratios can understate it) and at
+        # most _RHO[1] (at the round-off floor the ratio is noise)
+        rho = jnp.clip(update / jnp.maximum(last, jnp.finfo(a.dtype).tiny), *_RHO)
+        return x, update * rho / (1.0 - rho), update, step + 1
 
     x0 = precondition(gb)
-    change0 = jnp.full(ga.shape[:2], jnp.inf, a.dtype)
-    x, change, _ = jax.lax.while_loop(going, refine, (x0, change0, jnp.int32(0)))
-    return x.reshape(c, n, k), (change <= tol).reshape(c)
+    inf = jnp.full(ga.shape[:2], jnp.inf, a.dtype)
+    x, error, _, _ = jax.lax.while_loop(going, refine, (x0, inf, inf, jnp.int32(0)))
+    return x.reshape(c, n, k), (error <= tol).reshape(c)
 
 
 def _inverse(a: jax.Array) -> jax.Array:
@@ -424,37 +463,47 @@ def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool,
     length = jnp.sqrt(ddx**2 + ddz**2)
 
     a, dxt, dzt = _influence(nodes)
-    # unit freestream along x and along z; its potential measured from the trailing edge (the
-    # closed contour's rows sum to 1, so a constant only shifts mu by that constant) keeps the
-    # right-hand side exact where the lift is decided (module docstring)
-    rhs = -jnp.stack([dxt, dzt], axis=-1)
+    # the free stream's potential measured from the trailing edge (the closed contour's rows
+    # sum to 1, so a constant only shifts mu by that constant) keeps the right-hand side exact
+    # where the lift is decided (module docstring); one angle per section: that free stream,
+    # one right-hand side; several: the unit free streams along x and along z, combined per
+    # angle after the solve
+    ca, sa = jnp.cos(alpha), jnp.sin(alpha)  # (C, K)
+    single = alpha.shape[-1] == 1
+    if single:
+        rhs = -(dxt * ca + dzt * sa)[..., None]  # (C, n, 1)
+    else:
+        rhs = -jnp.stack([dxt, dzt], axis=-1)  # (C, n, 2)
     if group:
         # the groups' first matrices built again from their nodes (1/group of the work): were
         # they sliced from ``a``, ``a`` would have two consumers, and XLA would then keep the
         # divide inside the arctangent out of the fusion that writes ``a`` (a divide is too
         # dear to duplicate), writing and reading back a second matrix per section
         heads = _influence(nodes[::group])[0]
-        mu, converged = _solve_refined_inverse(a, rhs, group, heads)  # (C, n, 2)
+        mu, converged = _solve_refined_inverse(a, rhs, group, heads)  # (C, n, k)
     else:
         mu, converged = _solve_direct(a, rhs)
 
     # derivative of mu along the surface at the midpoints (Program 8's differences)
     h = 0.5 * (length[..., :-1] + length[..., 1:])  # (C, n - 1) midpoint-to-midpoint arc
-    g = jnp.diff(mu, axis=-2) / h[..., None]  # (C, n - 1, 2)
+    g = jnp.diff(mu, axis=-2) / h[..., None]  # (C, n - 1, k)
     hb, hf = h[..., :-1, None], h[..., 1:, None]
     inner = (hf * g[..., :-1, :] + hb * g[..., 1:, :]) / (hb + hf)
-    dmu = jnp.concatenate([g[..., :1, :], inner, g[..., -1:, :]], axis=-2)  # (C, n, 2)
+    dmu = jnp.concatenate([g[..., :1, :], inner, g[..., -1:, :]], axis=-2)  # (C, n, k)
 
-    ca, sa = jnp.cos(alpha), jnp.sin(alpha)  # (C, K)
-    q = ca[..., None] * dmu[:, None, :, 0] + sa[..., None] * dmu[:, None, :, 1]  # (C, K, n)
+    mu_w = mu[:, -1, :] - mu[:, 0, :]  # (C, 1 | 2)
+    if single:
+        q = dmu[:, None, :, 0]  # (C, 1, n)
+        cl_kj = -2.0 * mu_w
+    else:
+        q = ca[..., None] * dmu[:, None, :, 0] + sa[..., None] * dmu[:, None, :, 1]  # (C, K, n)
+        cl_kj = -2.0 * (ca * mu_w[:, None, 0] + sa * mu_w[:, None, 1])
     cp = 1.0 - q**2
     ddx_, ddz_ = ddx[:, None, :], ddz[:, None, :]
     cn = -jnp.sum(cp * ddx_, axis=-1)
     cax = jnp.sum(cp * ddz_, axis=-1)
     cm_le = jnp.sum(cp * (xm[:, None, :] * ddx_ + zm[:, None, :] * ddz_), axis=-1)
     cm_c4 = jnp.sum(cp * ((xm[:, None, :] - 0.25) * ddx_ + zm[:, None, :] * ddz_), axis=-1)
-    mu_w = mu[:, -1, :] - mu[:, 0, :]  # (C, 2)
-    cl_kj = -2.0 * (ca * mu_w[:, None, 0] + sa * mu_w[:, None, 1])
     out = Coefficients(
         cl=cn * ca - cax * sa,
         cd=cn * sa + cax * ca,
@@ -561,9 +610,10 @@ def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_pa
     permutes the airfoils for the solve and is undone afterwards. ``split`` (from
     :func:`_split`) runs ``d`` chunks per call, one per device, the same chunks (padded the
     same way) as one at a time, so that the result does not depend on the device count; the
-    last call is filled with copies of its last chunk. Every refinement call is dispatched
-    before any result is read back, so the host's slicing overlaps the devices' work; direct
-    (LAPACK) chunks run one at a time (see the note in the body). Concrete inputs are sliced
+    last call is filled with copies of its last chunk. Up to ``_IN_FLIGHT`` refinement calls
+    are dispatched ahead of the one being read back, so that the host's slicing overlaps the
+    devices' work; direct (LAPACK) chunks run one at a time (see the note in the body).
+    Concrete inputs are sliced
     and the results reassembled on the host (NumPy); traced ones go through ``lax.map``."""
     total = inputs.shape[0]
     host = not isinstance(inputs, jax.core.Tracer) and not isinstance(alpha, jax.core.Tracer)
@@ -585,25 +635,6 @@ def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_pa
             x = xp.concatenate([x, xp.repeat(x[:1], pad, axis=0)])
             a = xp.concatenate([a, xp.repeat(a[:1], pad, axis=0)])
         chunks.append((stop - start, x, a))
-    launched = []  # (chunks, their outputs, converged), dispatched before any is read
-    if split is not None and host and len(chunks) > 1:
-        sharded, d = split
-        for first in range(0, len(chunks), d):
-            some = chunks[first:first + d]
-            filled = some + [some[-1]] * (d - len(some))
-            launched.append((some, *sharded(np.concatenate([c[1] for c in filled]),
-                                            np.concatenate([c[2] for c in filled]))))
-    elif host:
-        for chunk in chunks:
-            launched.append(([chunk], *core(chunk[1], chunk[2])))
-            if direct_core is None:  # a direct core (LAPACK): one chunk at a time, see below
-                jax.block_until_ready(launched[-1][1:])
-    else:  # traced: one program for every chunk, lax.map runs them one after the other
-        outs, converged = jax.lax.map(
-            lambda xa: core(*xa), (jnp.stack([c[1] for c in chunks]),
-                                   jnp.stack([c[2] for c in chunks])))
-        launched = [([chunk], jax.tree_util.tree_map(lambda v, i=i: v[i], outs), converged[i])
-                    for i, chunk in enumerate(chunks)]
     # LAPACK: jaxlib's batched CPU factorisation hands parts of the batch to XLA's intra-op
     # thread pool and waits for them; two at once can hold every thread of the pool (two on a
     # 2-core machine) and wait for each other forever (seen: two sgetrf calls, each blocked in
@@ -613,7 +644,8 @@ def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_pa
     # program has no LAPACK call, and its direct fallback below is read back before the next
     # one is started.
     pieces = []
-    for some, out, converged in launched:  # then collect, in order
+
+    def collect(some, out, converged):  # read a call's results back, in order
         if host:
             out, converged = jax.tree_util.tree_map(np.asarray, out), np.asarray(converged)
         for i, (count, x, a) in enumerate(some):
@@ -626,6 +658,34 @@ def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_pa
                 part = jax.tree_util.tree_map(
                     lambda v, w, f=failed: _set_rows(v, f, w[:f.size]), part, direct)
             pieces.append(part)
+
+    pending = collections.deque()  # calls dispatched and not yet read back
+
+    def launch(some, out, converged):
+        pending.append((some, out, converged))
+        if len(pending) > _IN_FLIGHT:
+            collect(*pending.popleft())
+
+    if split is not None and host and len(chunks) > 1:
+        sharded, d = split
+        for first in range(0, len(chunks), d):
+            some = chunks[first:first + d]
+            filled = some + [some[-1]] * (d - len(some))
+            launch(some, *sharded(np.concatenate([c[1] for c in filled]),
+                                  np.concatenate([c[2] for c in filled])))
+    elif host:
+        for chunk in chunks:
+            launch([chunk], *core(chunk[1], chunk[2]))
+            if direct_core is None:  # a direct core (LAPACK): one chunk at a time, see above
+                jax.block_until_ready(pending[-1][1:])
+    else:  # traced: one program for every chunk, lax.map runs them one after the other
+        outs, converged = jax.lax.map(
+            lambda xa: core(*xa), (jnp.stack([c[1] for c in chunks]),
+                                   jnp.stack([c[2] for c in chunks])))
+        for i, chunk in enumerate(chunks):
+            launch([chunk], jax.tree_util.tree_map(lambda v, i=i: v[i], outs), converged[i])
+    while pending:
+        collect(*pending.popleft())
     if len(pieces) == 1:
         joined = pieces[0]
     else:

@@ -262,7 +262,9 @@ def test_batched_equals_one_at_a_time():
     refined = panel2d.coefficients(t, m, p, alpha, 60, chunk=2)  # the default: refinement
     for i in range(len(t)):
         one = panel2d.coefficients(t[i], m[i], p[i], alpha[i], 60, solver="direct")
-        assert float(refined.cl[i]) == pytest.approx(float(one.cl), abs=1e-5)
+        # two float32 solutions, each within ~1e-5 of float64 (condition numbers ~500; the
+        # float64 test below holds them to 1e-13)
+        assert float(refined.cl[i]) == pytest.approx(float(one.cl), abs=2e-5)
         for field in ("cl", "cd", "cm_le", "cm_c4", "cl_kj", "cp"):
             assert np.allclose(getattr(batch, field)[i], getattr(one, field), rtol=0, atol=1e-6)
 
@@ -277,7 +279,9 @@ def test_batched_equals_one_at_a_time_float64(x64):
         assert np.allclose(batch.cp[i], one.cp, atol=1e-13)
 
 
-def test_angle_axes_share_one_factorisation_and_shapes():
+def test_angle_axes_share_one_factorisation_and_shapes(x64):
+    # float64: one angle per section is solved with its own free stream, several with the two
+    # unit free streams, and the two agree to their round-off (float32's would be ~1e-5)
     t = np.array([10.0, 14.0, 18.0])[:, None]
     alpha = np.array([-2.0, 0.0, 3.0, 5.0])
     r = panel2d.coefficients(t, 2.0, 0.4, alpha, 40)
