@@ -60,9 +60,10 @@ smallest singular value belongs to the circulation (lift) and its left singular 
 the equations of the few panels at the trailing edge, where ``x`` is close to 1 and its rounding
 (half an ulp of 1) would move cl by about 2e-5; measured from the edge the right-hand side is
 small and exact there, and float32 cl agrees with float64 to a few 1e-6 (160 panels). Because
-the matrix does not depend on ``alpha``, each airfoil is solved once for the two right-hand sides
-of the freestream along ``x`` and along ``z``, and ``mu(alpha) = cos(alpha) mu_x + sin(alpha)
-mu_z``; many angles of one airfoil cost one factorisation. Two solvers: ``"direct"`` solves
+the matrix does not depend on ``alpha``, an airfoil with several angles is solved once for the
+two right-hand sides of the freestream along ``x`` and along ``z``, and ``mu(alpha) =
+cos(alpha) mu_x + sin(alpha) mu_z``: many angles of one airfoil cost one factorisation; an
+airfoil with one angle is solved for that freestream alone. Two solvers: ``"direct"`` solves
 each system with ``jnp.linalg.solve`` (LAPACK ``getrf``/``trsm`` on the CPU, with partial
 pivoting, which picks no row exchanges for these diagonally heavy matrices); ``"refine"`` (the
 default of :func:`coefficients`) sorts the sections so that neighbours are alike, inverts one
