@@ -243,10 +243,13 @@ class TableProblem(GridProblem):
         return out
 
     def _compute(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        raise NotImplementedError
+        """The coefficient table ``{name: (N,) float64}`` of ``points``: each subclass's model
+        (panel2d for the airfoil, panel3d for the wing)."""
+        raise NotImplementedError(f"{type(self).__name__} defines no _compute")
 
     def _cache_key(self) -> tuple:
-        raise NotImplementedError
+        """What besides the points decides the table (each subclass's model settings)."""
+        raise NotImplementedError(f"{type(self).__name__} defines no _cache_key")
 
     def coefficients(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """The coefficient table at ``points`` (cached on disk per table)."""
