@@ -143,10 +143,22 @@ Accuracy and dtypes
 float32 by default, float64 when an input is float64 and ``jax_enable_x64`` is on. ``atan2`` of
 the float32 influence coefficients is the polynomial of :mod:`panel2d`. float32 CL agrees with
 float64 (same inputs) to about 1e-5; the systems' sensitive equations are the trailing-edge
-panels' (see the doublet above). Discretisation: with the default 20 x 10 mesh CL is about 3 %
-below its chordwise limit (as :mod:`panel2d` with 40 panels around a NACA 2412) and about 2-3 %
-above its spanwise one (first-order in the strip count), so that doubling both moves CL by 0.3-2
-%; the Trefftz ``e`` of rectangular wings is within 1-2 % of lifting-line theory.
+panels' (see the doublet above). The Trefftz ``e`` of rectangular wings is within 1-2 % of
+lifting-line theory.
+
+Discretisation (``benchmarks/panel3d_convergence.py``): constant-strength panels in this
+formulation converge at about first order in both directions (observed orders 1.1-1.25
+chordwise, 0.8-1.2 spanwise). At the default 20 x 10 mesh CL lies 2.3-4.4 % below its value at
+80 x 10 and 1.6-4.0 % above its value at 20 x 40; the two errors partly cancel, so that halving
+every panel (40 x 20) moves CL by 0.3-1.8 %, and by under 1 % only from 40 x 20 on (1,640
+panels, about 15 configurations/s against 200 at the default). The chordwise order belongs to
+the source-doublet formulation, whose doublets carry the perturbation potential, with a slope of
+about ``-1`` along the chord at the trailing edge: in 2-D the same panels carrying the total
+potential instead (doublets only, as :mod:`panel2d`) converge at order 1.5-1.7 on the same
+sections. In 3-D that formulation represents the free stream's potential ``x cos(alpha)``,
+which changes along the span wherever the trailing edge is swept, by strips of constant
+strength: on the same 10 strips its CL lies 0.4-16 % above the source-doublet one (16 % on a
+wing whose trailing edge is swept 39 deg forward), so it is not used.
 
 Batching: the batch is processed in chunks of ``chunk`` configurations (the last padded with
 copies of its first, sliced on the host, so that one compiled program serves every chunk); with

@@ -273,7 +273,9 @@ def test_halving_the_panel_size_at_the_default_mesh(x64):
                                 n_chord=40, n_span=20)
     change = np.abs(np.asarray(fine.CL) / np.asarray(default.CL) - 1)
     assert change[0] < 0.01  # NACA 0012, rectangular (measured 0.5 %)
-    assert np.all(change < 0.02)  # NACA 2412, tapered (measured 1.4-1.8 %: see the module doc)
+    # NACA 2412, tapered (measured 1.4-1.8 %: first order in both directions, see the module doc
+    # and benchmarks/panel3d_convergence.py)
+    assert np.all(change < 0.02)
 
 
 # --------------------------------------------------------------------------- batching
