@@ -60,6 +60,7 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
     assert fit.data_points == len(x)
 
 
+@pytest.mark.slow  # 30 s: a whole MGAP run on the bowl with a finer region
 def test_a_level_learns_from_earlier_levels_except_where_a_finer_region_covers(bowl):
     """With ``exclude_goals`` the pseudo-goals are left out too."""
     source = GAPolicy(_config(ga={"exclude_goals": True}), seeds=[0, 1])

@@ -71,6 +71,7 @@ def one_process(monkeypatch):
     return sweep.sweep(_config(), grid, SEEDS)
 
 
+@pytest.mark.slow  # 40 s: a sweep in one process, then in two, then resumed
 def test_two_processes_equal_one_and_resume(tmp_path, one_process):
     out = tmp_path / "sweep"
     _two_processes(tmp_path, out)
