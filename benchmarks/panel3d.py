@@ -7,9 +7,9 @@ Usage: ``python benchmarks/panel3d.py [--quick] [--devices N]``; writes
 Workload: the morphing wing's level-1 grid (SPEC-ENVS Sec. 6.3, Tables XXXII-XXXIV), span 5-12 m
 step 1 (8) x root chord 2-4 m step 0.5 (5) x tip chord 0.5-2 m step 0.5 (4) x leading-edge
 sweep 0-25 deg step 5 (6) = 960 configurations, NACA 2412 root and tip, no twist, no dihedral,
-alpha = 3 deg, the default mesh (20 chordwise panels per surface, 10 cosine-spaced strips: 420
-panels on the half wing). ``--quick`` takes every fourth configuration (240) and fewer
-repetitions.
+alpha = 3 deg, the default mesh (20 chordwise panels per surface, 10 strips clustered at root
+and tip: 420 panels on the half wing). ``--quick`` takes every fourth configuration (240) and
+fewer repetitions.
 
 Ours: one ``panel3d.coefficients`` call over the grid (chunks of 32 configurations), float32,
 without ``cp``, with its default solver (GMRES preconditioned by the strip blocks) and its
@@ -61,22 +61,25 @@ from mgap_jax.envs import panel3d, wingmesh  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "panel3d.json"
 N_CHORD, N_SPAN = 20, 10
+SPACING = "full-cosine"
 ALPHA_DEG = 3.0
 SECTION = (12.0, 2.0, 0.4)  # NACA 2412
 CHUNK = 32
 TARGETS = dict(configs_per_second=100.0, ratio=10.0, peak_rss_mb=4096.0, panels=400)
 NOTES = (
-    "CPU only (no accelerator was lent to this task); 2 cores shared with other work (see "
-    "load_average: another job kept one core busy through most of the run), so rates vary "
-    "between repetitions by up to 1.7x and the two devices rarely had two free cores "
-    "(ours.cpu_per_wall). Per configuration on one device (420 panels, float32; profile): the "
-    "matrix build, 2 x 420 x 420 (collocation point, panel) pairs for the panel and its image, "
-    "each a solid angle (one atan2 of the two triangles' van Oosterom-Strackee fractions) and a "
-    "source integral (four logs), plus the edge formula for the same-strip pairs, about 7-8 ms; "
-    "GMRES with the strip blocks as preconditioner about 1.5 ms where the LU (LAPACK sgetrf, "
-    "which cannot run on two CPU devices at once) takes 2-3 ms; differences, forces and the "
-    "Trefftz plane about 0.3 ms. The baseline spends most of its ~170 ms in the same pair "
-    "arithmetic in float64 NumPy (one pass over (420, 420, 4, 3) arrays per operation).")
+    "CPU only (no accelerator was lent to this task); 2 cores shared with other work, so "
+    "rates vary between repetitions (ratio_per_repetition) and the two devices rarely had two"
+    " free cores (ours.cpu_per_wall). Per configuration on one device (420 panels, float32; "
+    "profile): the matrix build, 2 x 420 x 420 (collocation point, panel) pairs for the panel"
+    " and its image, each a solid angle (one atan2 of the two triangles' van "
+    "Oosterom-Strackee fractions), a source integral (four logs) and the chordwise moment "
+    "from the same logs, plus the edge formula for the same-strip pairs and the "
+    "reconstruction's column updates, about 6.7 ms; GMRES with the strip blocks as "
+    "preconditioner about 0.8 ms where the LU (LAPACK sgetrf, which cannot run on two CPU "
+    "devices at once) takes 1.6 ms; differences, forces and the Trefftz plane about 0.3 ms. "
+    "The baseline spends most of its ~175 ms in the same pair arithmetic in float64 NumPy "
+    "(one pass over (420, 420, 4, 3) arrays per operation). max_abs_CL_difference is float32 "
+    "against float64: the chordwise reconstruction's moments raised it from 3e-5 to 2e-4.")
 
 
 # --------------------------------------------------------------------------- the NumPy reference
@@ -102,12 +105,23 @@ def _section(thickness: float, camber: float, location: float, n_chord: int) -> 
     return np.concatenate([lower[::-1], upper[1:]])
 
 
+def _stations(t: np.ndarray, spacing: str) -> np.ndarray:
+    """Spanwise station ``eta`` at the spacing's parameter ``t`` (:mod:`wingmesh`)."""
+    if spacing == "cosine":
+        return np.sin(0.5 * np.pi * t)
+    if spacing == "full-cosine":
+        return 0.5 * (1.0 - np.cos(np.pi * t))
+    return np.asarray(t, dtype=np.float64)
+
+
 def reference_nodes(span: float, root_chord: float, tip_chord: float, sweep_deg: float,
                     root=SECTION, tip=SECTION, dihedral_deg: float = 0.0, twist_deg: float = 0.0,
-                    n_chord: int = N_CHORD, n_span: int = N_SPAN) -> np.ndarray:
+                    n_chord: int = N_CHORD, n_span: int = N_SPAN,
+                    span_spacing: str = SPACING) -> np.ndarray:
     """The half-wing node grid ``(n_span + 1, 2 n_chord + 1, 3)`` of :mod:`wingmesh`'s
-    conventions (half-cosine stations, sections interpolated, twist about the quarter chord)."""
-    eta = np.sin(0.5 * np.pi * np.arange(n_span + 1) / n_span)
+    conventions (spanwise stations, sections interpolated, twist about the quarter chord)."""
+    eta = _stations(np.arange(n_span + 1) / n_span, span_spacing)
+    eta[0], eta[-1] = 0.0, 1.0
     (tr, mr, pr), (tt, mt, pt) = root, tip
     pr, pt = (pt if mr == 0.0 else pr), (pr if mt == 0.0 else pt)
     stations = []
@@ -135,12 +149,17 @@ def _corners(nodes: np.ndarray) -> np.ndarray:
     return np.concatenate([surface.reshape(-1, 4, 3), cap])
 
 
-def _influence(points: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit doublet and source potentials ``(M, N)`` of flat-ish panels at points ``(M, 3)``.
+def _influence(points: np.ndarray, corners: np.ndarray, anchors: np.ndarray | None = None,
+               duals: np.ndarray | None = None):
+    """Unit doublet and source potentials ``(M, N)`` of flat-ish panels at points ``(M, 3)``,
+    and with ``anchors`` and ``duals`` ``(N, 3)`` (the panels' collocation points and
+    chordwise dual directions) the doublet's chordwise moment ``(M, N)``.
 
     Doublet: the solid angle of the triangles (1, 2, 3) and (1, 3, 4) (van Oosterom & Strackee,
     one arctan2 each) over 4 pi. Source: Hess & Smith, ``-(1/4 pi) [sum_e s_e ln((r_a + r_b +
-    d) / (r_a + r_b - d)) - z Omega]``."""
+    d) / (r_a + r_b - d)) - z Omega]``. Moment: ``(1/4 pi) int (dual . (Q - anchor)) dOmega =
+    ((P - anchor) . dual) D + (z / 4 pi) dual . grad_P int dA / r``, the in-plane gradient
+    being ``sum_e ln(...) (n x t_e)``."""
     c = corners[None]  # (1, N, 4, 3)
     r = points[:, None, None, :] - c  # (M, N, 4, 3)
     dist = np.linalg.norm(r, axis=-1)
@@ -167,7 +186,11 @@ def _influence(points: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.
         line = np.where(length > 0, np.log((both + length) / (both - length)), 0.0)
     height = np.einsum("mnk,nk->mn", points[:, None, :] - corners.mean(axis=1)[None], normal)
     source = -(np.sum(distance * line, axis=-1) - height * omega) / (4 * np.pi)
-    return omega / (4 * np.pi), source
+    if anchors is None:
+        return omega / (4 * np.pi), source
+    slope = np.einsum("mne,ne->mn", line, np.einsum("nek,nk->ne", inward, duals))
+    arm = np.einsum("mnk,nk->mn", points[:, None, :] - anchors[None], duals)
+    return omega / (4 * np.pi), source, (arm * omega + height * slope) / (4 * np.pi)
 
 
 def _wake(points: np.ndarray, te: np.ndarray) -> np.ndarray:
@@ -183,20 +206,56 @@ def _wake(points: np.ndarray, te: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(top, bottom) / (4 * np.pi)
 
 
-def _derivative(f, back, front, image):
-    """Second-order differences along a line of panels (surface distances back/front)."""
+def _derivative(f, back, front, image, second=False):
+    """Differences along a line of points (axis 0; surface distances back/front): second order
+    inside; at the ends one-sided, first order or with ``second`` second order, except that
+    with ``image`` the first point's neighbour is its image (same value, ``2 back`` away)."""
     h = front[:-1] + back[1:]
     g = np.diff(f, axis=0) / h
     inner = (h[1:] * g[:-1] + h[:-1] * g[1:]) / (h[:-1] + h[1:])
-    first = 2 * back[0] * g[0] / (2 * back[0] + h[0]) if image else g[0]
-    return np.concatenate([first[None], inner, g[-1:]])
+    if image:
+        first = 2 * back[0] * g[0] / (2 * back[0] + h[0])
+    elif second:
+        h1, h2 = h[0], h[0] + h[1]
+        first = -(h1 + h2) / (h1 * h2) * f[0] + h2 / (h1 * (h2 - h1)) * f[1] \
+            - h1 / (h2 * (h2 - h1)) * f[2]
+    else:
+        first = g[0]
+    if second:
+        h1, h2 = h[-1], h[-1] + h[-2]
+        last = (h1 + h2) / (h1 * h2) * f[-1] - h2 / (h1 * (h2 - h1)) * f[-2] \
+            + h1 / (h2 * (h2 - h1)) * f[-3]
+    else:
+        last = g[-1]
+    return np.concatenate([first[None], inner, last[None]])
 
 
-def _trefftz_drag(te: np.ndarray, gamma: np.ndarray) -> float:
-    """``D / rho`` of the piecewise-linear circulation through the strip centres (and zero at
-    the tips) of the mirrored trace: ``-(1/4 pi) sum_kl g_k g_l int_k int_l ln|P - Q|``."""
+def _chordwise_weights(h: np.ndarray) -> list[dict[int, float]]:
+    """Per point of a line with spacings ``h``: the derivative's weights by offset."""
+    n = len(h) + 1
+    rows = []
+    for i in range(n):
+        if i == 0:
+            h1, h2 = h[0], h[0] + h[1]
+            rows.append({0: -(h1 + h2) / (h1 * h2), 1: h2 / (h1 * (h2 - h1)),
+                         2: -h1 / (h2 * (h2 - h1))})
+        elif i == n - 1:
+            h1, h2 = h[-1], h[-1] + h[-2]
+            rows.append({0: (h1 + h2) / (h1 * h2), -1: -h2 / (h1 * (h2 - h1)),
+                         -2: h1 / (h2 * (h2 - h1))})
+        else:
+            hm, hp = h[i - 1], h[i]
+            rows.append({-1: -hp / (hm * (hm + hp)), 0: (hp - hm) / (hm * hp),
+                         1: hm / (hp * (hm + hp))})
+    return rows
+
+
+def _trefftz_drag(te: np.ndarray, gamma: np.ndarray, at: np.ndarray | None = None) -> float:
+    """``D / rho`` of the piecewise-linear circulation through the points ``at`` of the strips'
+    trailing edges (default: their middles; zero at the tips) of the mirrored trace:
+    ``-(1/4 pi) sum_kl g_k g_l int_k int_l ln|P - Q|``."""
     yz = te[:, 1:]
-    centre = 0.5 * (yz[:-1] + yz[1:])
+    centre = 0.5 * (yz[:-1] + yz[1:]) if at is None else at[:, 1:]
     image = centre[::-1] * [-1.0, 1.0]
     knots = np.concatenate([yz[-1:] * [-1.0, 1.0], image, centre, yz[-1:]])
     values = np.concatenate([[0.0], gamma[::-1], gamma, [0.0]])
@@ -229,58 +288,88 @@ def _trefftz_drag(te: np.ndarray, gamma: np.ndarray) -> float:
 
 def reference_solve(span: float, root_chord: float, tip_chord: float, sweep_deg: float,
                     alpha_deg: float = ALPHA_DEG, n_chord: int = N_CHORD, n_span: int = N_SPAN,
-                    **geometry) -> dict[str, float]:
+                    span_spacing: str = SPACING, **geometry) -> dict[str, float]:
     """One configuration of the half wing with its image, float64, written out in NumPy.
 
     Returns ``CL``, ``CDi``, ``CD_pressure``, ``CL_CD``, ``Cm`` and ``CL_kj`` (the module
     docstring of :mod:`panel3d` has the method; this is an independent implementation of it).
     """
     nodes = reference_nodes(span, root_chord, tip_chord, sweep_deg, n_chord=n_chord,
-                            n_span=n_span, **geometry)
+                            n_span=n_span, span_spacing=span_spacing, **geometry)
     corners = _corners(nodes)
     strip = 2 * n_chord
-    centre = corners.mean(axis=1)
-    image = centre * [1.0, -1.0, 1.0]
-    doublet, source = _influence(centre, corners)
-    np.fill_diagonal(doublet, -0.5)
-    image_doublet, image_source = _influence(image, corners)
-    doublet += image_doublet
-    source += image_source
-    te = 0.5 * (nodes[:, 0] + nodes[:, -1])
-    wake = _wake(centre, te) + _wake(image, te)
-    lower = np.arange(n_span) * strip
-    doublet[:, lower + strip - 1] += wake
-    doublet[:, lower] -= wake
+    surface = n_span * strip
+    n = len(corners)
+    j = np.arange(n_span)
+    t0, tm, t1 = (_stations((j + k) / n_span, span_spacing) for k in (0.0, 0.5, 1.0))
+    fraction = (tm - t0) / (t1 - t0)
+    grid = corners[:surface].reshape(n_span, strip, 4, 3)
+    c1, c2, c3, c4 = (grid[:, :, k] for k in range(4))
+    f = fraction[:, None, None]
+    inner, outer = 0.5 * (c1 + c2), 0.5 * (c4 + c3)
+    back, front = c1 + f * (c4 - c1), c2 + f * (c3 - c2)
+    point = inner + f * (outer - inner)  # (n_span, strip, 3)
+    points = np.concatenate([point.reshape(-1, 3), corners[surface:].mean(axis=1)])
     area_vector = 0.5 * np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1])
     normal = area_vector / np.linalg.norm(area_vector, axis=1, keepdims=True)
-    alpha = math.radians(alpha_deg)
-    q = np.array([math.cos(alpha), 0.0, math.sin(alpha)])
-    mu = np.linalg.solve(doublet, source @ (normal @ q))
+    nrm = normal[:surface].reshape(n_span, strip, 3)
 
-    surface = n_span * strip
-    grid = corners[:surface].reshape(n_span, strip, 4, 3)
-    mid = grid.mean(axis=2)
-    phi = mu[:surface].reshape(n_span, strip) + mid @ q  # the total potential
-    c1, c2, c3, c4 = (grid[:, :, k] for k in range(4))
+    def tangential(v):
+        v = v - np.sum(v * nrm, axis=-1, keepdims=True) * nrm
+        return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
     def dist(a, b):
         return np.linalg.norm(a - b, axis=-1)
 
-    d_chord = _derivative(phi.T, dist(mid, 0.5 * (c1 + c4)).T, dist(mid, 0.5 * (c2 + c3)).T,
-                          False).T
-    d_span = _derivative(phi, dist(mid, 0.5 * (c1 + c2)), dist(mid, 0.5 * (c3 + c4)), True)
-    nrm = normal[:surface].reshape(n_span, strip, 3)
+    along, spanwise = tangential(front - back), tangential(outer - inner)
+    across = np.cross(spanwise, nrm)
+    dual = across / np.sum(across * along, axis=-1, keepdims=True)
+    duals = np.concatenate([dual.reshape(-1, 3), np.zeros((n - surface, 3))])
+    image = points * [1.0, -1.0, 1.0]
+    doublet, source, moment = _influence(points, corners, points, duals)
+    np.fill_diagonal(doublet, -0.5)
+    image_doublet, image_source, image_moment = _influence(image, corners, points, duals)
+    doublet += image_doublet
+    source += image_source
+    moment += image_moment
+    # the chordwise reconstruction: each panel's moment onto its derivative's unknowns
+    spacing = dist(point[:, :-1], front[:, :-1]) + dist(back[:, 1:], point[:, 1:])
+    weights = [_chordwise_weights(spacing[s]) for s in range(n_span)]
+    system = doublet.copy()
+    for s in range(n_span):
+        for i, row in enumerate(weights[s]):
+            p = s * strip + i
+            for offset, w in row.items():
+                system[:, p + offset] += moment[:, p] * w
+    # the wake and the Kutta condition on the reconstructed strengths at the trailing edge
+    te = 0.5 * (nodes[:, 0] + nodes[:, -1])
+    edge = te[:-1] + fraction[:, None] * (te[1:] - te[:-1])
+    kutta = np.zeros((n_span, n))
+    for s in range(n_span):
+        upper, lower = s * strip + strip - 1, s * strip
+        kutta[s, upper] += 1.0
+        kutta[s, lower] -= 1.0
+        reach_u = (edge[s] - point[s, -1]) @ dual[s, -1]
+        reach_l = (edge[s] - point[s, 0]) @ dual[s, 0]
+        for offset, w in weights[s][-1].items():
+            kutta[s, upper + offset] += reach_u * w
+        for offset, w in weights[s][0].items():
+            kutta[s, lower + offset] -= reach_l * w
+    system += (_wake(points, te) + _wake(image, te)) @ kutta
+    alpha = math.radians(alpha_deg)
+    q = np.array([math.cos(alpha), 0.0, math.sin(alpha)])
+    mu = np.linalg.solve(system, source @ (normal @ q))
 
-    def tangential(t):
-        t = t - np.sum(t * nrm, axis=-1, keepdims=True) * nrm
-        return t / np.linalg.norm(t, axis=-1, keepdims=True)
-
-    along = tangential(0.5 * (c2 + c3) - 0.5 * (c1 + c4))
-    across = tangential(0.5 * (c3 + c4) - 0.5 * (c1 + c2))
+    phi = mu[:surface].reshape(n_span, strip) + point @ q  # the total potential
+    d_chord = _derivative(phi.T, dist(point, back).T, dist(point, front).T, False).T
+    d_span = _derivative(phi, dist(point, inner), dist(point, outer), True)
     other = np.cross(nrm, along)
-    b = (d_span - np.sum(across * along, -1) * d_chord) / np.sum(across * other, -1)
+    b = (d_span - np.sum(spanwise * along, -1) * d_chord) / np.sum(spanwise * other, -1)
     velocity = d_chord[..., None] * along + b[..., None] * other
-    cp = 1.0 - np.sum(velocity**2, axis=-1)
+    cp = 1.0 - np.sum(velocity**2, axis=-1)  # at the collocation points
+    mid = grid.mean(axis=2)
+    d_cp = _derivative(cp, dist(point, inner), dist(point, outer), True, second=True)
+    cp = cp + d_cp * np.sum((mid - point) * spanwise, axis=-1)  # at the centres
     force = -cp[..., None] * area_vector[:surface].reshape(n_span, strip, 3)
     area = 0.5 * span * (root_chord + tip_chord)
     mac = (2 / 3) * (root_chord**2 + root_chord * tip_chord + tip_chord**2) / (
@@ -289,8 +378,8 @@ def reference_solve(span: float, root_chord: float, tip_chord: float, sweep_deg:
     cl = (fz * math.cos(alpha) - fx * math.sin(alpha)) / area
     cd = (fx * math.cos(alpha) + fz * math.sin(alpha)) / area
     cm = 2 * np.sum(mid[..., 2] * force[..., 0] - mid[..., 0] * force[..., 2]) / (area * mac)
-    gamma = mu[lower + strip - 1] - mu[lower]
-    cdi = 2 * _trefftz_drag(te, gamma) / area
+    gamma = kutta @ mu
+    cdi = 2 * _trefftz_drag(te, gamma, edge) / area
     cl_kj = 4 * np.sum(gamma * np.diff(te[:, 1])) / area
     return dict(CL=cl, CDi=cdi, CD_pressure=cd, CL_CD=cl / cdi, Cm=cm, CL_kj=cl_kj)
 
@@ -337,12 +426,14 @@ def profile(inputs) -> dict:
     mesh = wingmesh.mesh(*chunk, n_chord=N_CHORD, n_span=N_SPAN)
     alpha = np.full(CHUNK, math.radians(ALPHA_DEG), np.float32)
 
+    fraction = mesh.collocation
+
     def build(nodes, alpha):
         corners = wingmesh.panel_corners(nodes, True)
         normal = panel3d._panels(corners).normal
         weights = jax.numpy.cos(alpha)[:, None] * normal[0] + jax.numpy.sin(alpha)[:, None] \
             * normal[2]
-        return panel3d._system(nodes, True, weights)[:2]
+        return panel3d._system(nodes, True, weights, fraction)[:2]
 
     build = jax.jit(build)
     gmres = jax.jit(lambda a, b: panel3d._solve_gmres(a, b, N_SPAN, 2 * N_CHORD))
@@ -359,7 +450,8 @@ def profile(inputs) -> dict:
     matrix, rhs = build(mesh.nodes, alpha)
     return dict(build_ms=per_config(build, mesh.nodes, alpha),
                 gmres_ms=per_config(gmres, matrix, rhs), lu_ms=per_config(lu, matrix, rhs),
-                whole_chunk_ms=per_config(whole, mesh.nodes, mesh.area, mesh.chord, alpha),
+                whole_chunk_ms=per_config(whole, mesh.nodes, mesh.area, mesh.chord, alpha,
+                                           fraction),
                 note="ms per configuration, one device, a chunk of 32, mean of 3 calls")
 
 
@@ -482,7 +574,7 @@ def main(argv=None) -> dict:
                       tip_chord=[0.5, 2.0, 0.5], sweep_deg=[0.0, 25.0, 5.0],
                       grid=list(grid[0].shape), configs=count, section="NACA 2412 root and tip",
                       alpha_deg=ALPHA_DEG, dihedral_deg=0.0, twist_deg=0.0, n_chord=N_CHORD,
-                      n_span=N_SPAN, span_spacing="cosine", repetitions=repetitions),
+                      n_span=N_SPAN, span_spacing=SPACING, repetitions=repetitions),
         quick=args.quick,
         jax_version=jax.__version__, numpy_version=np.__version__,
         devices=[str(d) for d in devices],

@@ -8,7 +8,7 @@ mesh (6,480 panels: one configuration at a time, about a minute more and 2 GB).
 
 Wings (alpha = 3 deg, float64, the default solver): the four of the test suite's mesh-convergence
 test (tests/test_panel3d.py) and the wing problem's default configuration. Meshes ``n_chord x
-n_span`` (panels per surface chordwise, cosine-spaced strips on the half span; the default is
+n_span`` (panels per surface chordwise, strips on the half span, the default spacing; the default is
 20 x 10):
 
 * chordwise ladder 10, 20, 40, 80 x 10; spanwise ladder 20 x 5, 10, 20, 40;
@@ -133,14 +133,14 @@ def solve_3d(n_chord: int, n_span: int) -> dict:
 
 
 @jax.jit
-def _doublet_only_chunk(nodes, area, chord, alpha):
+def _doublet_only_chunk(nodes, area, chord, alpha, fraction):
     ca, sa = jnp.cos(alpha), jnp.sin(alpha)
-    doublet, _, panels, corners = panel3d._system(nodes, True, None)
-    centre = jnp.mean(corners, axis=-2)
-    phi_inf = ca[:, None] * centre[..., 0] + sa[:, None] * centre[..., 2]
+    doublet, _, panels, corners, layout = panel3d._system(nodes, True, None, fraction)
+    points = layout.points
+    phi_inf = ca[:, None] * points[..., 0] + sa[:, None] * points[..., 2]
     mu = jnp.linalg.solve(doublet, -phi_inf[..., None])[..., 0]  # the total potential
-    return panel3d._forces(nodes, corners, panels, mu - phi_inf, area, chord, alpha, True,
-                           False).CL
+    return panel3d._forces(nodes, corners, panels, layout, mu - phi_inf, area, chord, alpha,
+                           True, False).CL
 
 
 def doublet_only_3d(n_chord: int, n_span: int) -> np.ndarray:
@@ -149,7 +149,8 @@ def doublet_only_3d(n_chord: int, n_span: int) -> np.ndarray:
     mesh = wingmesh.mesh(span, root_chord, tip_chord, sweep, root=section, tip=section,
                          n_chord=n_chord, n_span=n_span)
     alpha = jnp.full(len(span), math.radians(ALPHA_DEG))
-    return np.asarray(_doublet_only_chunk(mesh.nodes, mesh.area, mesh.chord, alpha))
+    return np.asarray(_doublet_only_chunk(mesh.nodes, mesh.area, mesh.chord, alpha,
+                                          mesh.collocation))
 
 
 # --------------------------------------------------------------------------- the 2-D analogue

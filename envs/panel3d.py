@@ -2,9 +2,12 @@
 
 The aerodynamic model of the morphing-wing problem (Lampton, A., 2009, Ch. IX; SPEC-ENVS Sec.
 6.3) is the inviscid, incompressible panel method of Katz & Plotkin, *Low-Speed Aerodynamics*
-(2nd ed., 2001), Sec. 12.5 and their Program 14: constant-strength source and doublet
-quadrilaterals on both surfaces of the thick wing, the Dirichlet condition, one wake panel per
-spanwise strip with the Kutta condition, and the mirror image of the half-wing. This module
+(2nd ed., 2001), Sec. 12.5 and their Program 14: source and doublet quadrilaterals on both
+surfaces of the thick wing, the Dirichlet condition, one wake panel per spanwise strip with the
+Kutta condition, and the mirror image of the half-wing; beyond Program 14, the doublet strength
+is reconstructed linearly along the chord of each panel, and the collocation points sit at the
+middle of their strips in the spanwise spacing's parameter, which makes CL converge to within
+1 % at 420 panels (Discretisation, below). This module
 solves it for many wings at once: the influence matrices of a chunk of configurations are built
 with array operations and the chunk's systems are solved together. :func:`solve` takes any
 :class:`wingmesh.Mesh`; :func:`coefficients` builds the wing of :func:`wingmesh.mesh` from its
@@ -31,9 +34,29 @@ points to, so ``phi`` jumps by ``mu`` through a doublet panel (``+mu/2`` just ou
 just inside). The **Dirichlet condition** makes the perturbation potential zero inside the body,
 so that ``mu = phi`` on the surface and ``sigma = d phi/dn = -n . Q`` (no flow through the
 surface; Katz & Plotkin write ``sigma = n . Q`` with the opposite signs of ``S`` and ``mu``). At
-the collocation point of every panel (the mean of its four corners), approached from inside::
+the collocation point ``P_i`` of every panel, approached from inside::
 
-    sum_j D_ij mu_j + sum_w D_iw mu_w = sum_j S_ij (n_j . Q),      D_ii = -1/2
+    sum_j (D_ij mu_j + M_ij mu'_j) + sum_w D_iw mu_w = sum_j S_ij (n_j . Q),      D_ii = -1/2
+
+**Collocation points**: a surface panel's lies on the line from the midpoint of its inboard edge
+to that of its outboard edge, at its strip's fraction ``f_s`` (0 inboard, 1 outboard): the
+middle of the strip in the parameter of the spanwise spacing (:func:`wingmesh.span_fractions`;
+for the default ``"full-cosine"`` strips ``eta = (1 - cos(pi t)) / 2``, the middle in ``t``),
+where the load, smooth in that parameter, is best sampled; a cap panel's is the mean of its
+corners, and so is every panel's of a mesh without fractions.
+
+**Chordwise reconstruction**: on surface panel ``j`` the doublet strength is ``mu_j + mu'_j
+dual_j . (Q - P_j)``, with ``mu'_j`` the derivative along the strip's line of collocation points
+(second-order differences of the unknowns, the distances along the surface through the points
+where the line crosses the shared edges; one-sided over three points at the two trailing-edge
+panels) and ``dual_j`` the vector of the panel's tangent plane with a unit component along that
+line and none along the span, so that the strength is constant along the panel's span. Its
+influence adds the moment ``M_ij = (1/4pi) int_j dual_j . (Q - P_j) d/dn (1/r) dA = ((P_i - P_j)
+. dual_j) D_ij + (z / 4pi) dual_j . grad_P int_j dA / r``, the in-plane gradient being ``sum_e
+ln((r_a + r_b + d_e) / (r_a + r_b - d_e)) (n x t_e)`` (the source's edge logarithms); its
+columns go onto the unknowns of ``mu'_j``. Constant strength on the caps; the sources are
+constant (``n . Q`` is constant on a flat panel). With constant strengths the chordwise error is
+first order (Discretisation).
 
 Influence of a panel, from its four true corners ``c_1..c_4`` (no projection; ``R_k = P -
 c_k``):
@@ -74,10 +97,10 @@ downstream along ``+x`` (the root chord, as Program 14), semi-infinite: its soli
 of the spherical triangle of the directions to the segment's two ends and to ``+x``
 (:func:`_wake_influence`; a finite panel of 20-50 spans adds a starting vortex whose effect is
 ``(1 / length)^2`` small, and its far corners' large coordinates cost float32 its accuracy near
-the trailing edge). Its strength is fixed by the **Kutta condition** ``mu_w = mu_upper_TE -
-mu_lower_TE`` of the strip (the jump of the potential at the trailing edge), which removes the
-unknown: its influence column is added to the upper trailing-edge panel's column and subtracted
-from the lower one's.
+the trailing edge). Its strength is fixed by the **Kutta condition**: ``mu_w`` is the jump of the
+reconstructed strength at the point ``T`` of the strip's trailing edge at its fraction ``f_s``,
+``[mu + mu' dual . (T - P)]_upper - [...]_lower``, which removes the unknown: its influence
+column goes onto the six unknowns of that expression.
 
 **Solvers**: the matrix does not depend on ``alpha``; each configuration has its own ``alpha``
 and one right-hand side (the source matrix is contracted with ``n . Q`` row block by row block,
@@ -91,15 +114,18 @@ default device; LAPACK calls on two CPU devices at once deadlock, as :mod:`panel
 Velocities and forces
 ---------------------
 On the surface ``phi = mu``, and the total potential at the collocation points is ``Phi = mu + Q
-. r``. The surface velocity is the surface gradient of ``Phi``, taken by differences along the
+. r``. The surface velocity at the collocation points is the surface gradient of ``Phi``, taken
+by differences along the
 chordwise line of panels (around the leading edge from the lower to the upper surface) and along
 the spanwise line, as in Program 14: the derivative at a panel combines the two neighbouring
 differences with the second-order weights of unequal spacing, the neighbours' distance measured
 along the surface (through the midpoint of the edge they share); one-sided at the trailing edge
 (the upper and lower panels there are not neighbours) and at the tip; at the root the neighbour
 is the image panel (same ``Phi``, twice the distance to the root edge). The two directional
-derivatives (along the panel's chordwise and spanwise midlines, not orthogonal on a swept or
-tapered mesh) give the gradient in the tangent plane, and ``Cp = 1 - |grad Phi|^2``. (Program
+derivatives (along the panel's chordwise line at ``f_s`` and its spanwise midline, not
+orthogonal on a swept or tapered mesh) give the gradient in the tangent plane, and ``Cp = 1 -
+|grad Phi|^2``, moved along the span to the panel's centre by its derivative along the strips'
+line of points (second order, also at the tip). (Program
 14 differences ``mu`` and adds the free stream's tangential part, the same in the limit; but
 ``d mu / dn = sigma`` is not zero, so a difference across the curved leading edge, where the
 line of collocation points cuts through the nose, picks it up, and with 20 panels per surface
@@ -119,7 +145,7 @@ strip's lift per unit span ``dy``), so that ``CL = (2 c_ref / S) sum_s span_load
 **Induced drag** (Trefftz plane; SPEC-ENVS decision: a coarse constant-panel code's pressure
 drag is unreliable, CD = CDi): far downstream the wake is the trace of the trailing edge in the
 ``y-z`` plane carrying the potential jump ``Gamma(s)``, the circulation, with ``Gamma_s =
-mu_w,s`` at the middle of strip ``s``'s trailing edge; its trailing vortices form a sheet of
+mu_w,s`` at the point ``T`` of strip ``s``'s trailing edge; its trailing vortices form a sheet of
 strength ``gamma = -dGamma/ds`` along the trace. ``Gamma`` is taken piecewise linear between the
 strips' values (and their images), zero at the tips, so that ``gamma`` is constant on each
 interval ``k`` between knots, and the drag is the energy of the sheet's cross flow::
@@ -146,19 +172,18 @@ float64 (same inputs) to about 1e-5; the systems' sensitive equations are the tr
 panels' (see the doublet above). The Trefftz ``e`` of rectangular wings is within 1-2 % of
 lifting-line theory.
 
-Discretisation (``benchmarks/panel3d_convergence.py``): constant-strength panels in this
-formulation converge at about first order in both directions (observed orders 1.1-1.25
-chordwise, 0.8-1.2 spanwise). At the default 20 x 10 mesh CL lies 2.3-4.4 % below its value at
-80 x 10 and 1.6-4.0 % above its value at 20 x 40; the two errors partly cancel, so that halving
-every panel (40 x 20) moves CL by 0.3-1.8 %, and by under 1 % only from 40 x 20 on (1,640
-panels, about 15 configurations/s against 200 at the default). The chordwise order belongs to
-the source-doublet formulation, whose doublets carry the perturbation potential, with a slope of
-about ``-1`` along the chord at the trailing edge: in 2-D the same panels carrying the total
-potential instead (doublets only, as :mod:`panel2d`) converge at order 1.5-1.7 on the same
-sections. In 3-D that formulation represents the free stream's potential ``x cos(alpha)``,
-which changes along the span wherever the trailing edge is swept, by strips of constant
-strength: on the same 10 strips its CL lies 0.4-16 % above the source-doublet one (16 % on a
-wing whose trailing edge is swept 39 deg forward), so it is not used.
+Discretisation (``benchmarks/panel3d_convergence.py``): halving every panel of the default mesh
+(20 x 10 to 40 x 20) moves CL by 0.45-0.94 % on the five test wings (NACA 0012 and 2412,
+aspect ratios 1.7-9.6, sweeps up to 25 deg), and the next halving by 0.03-0.69 %. Each of the
+three departures from constant strengths at the panel centres is needed: with constant
+strengths the method converges at about first order in both directions (the perturbation
+potential the doublets carry has a slope of about ``-1`` along the chord at the trailing edge;
+in 2-D the doublet-only formulation of :mod:`panel2d`, which carries the total potential, is
+second order on the same panels), and with half-cosine strips the pressure load at the swept
+root, where the wing kinks into its image, converges slowly. A doublet-only formulation is no
+way out in 3-D: it carries the free stream's potential ``x cos(alpha)``, which changes along the
+span wherever the trailing edge is swept, as strips of constant strength (10 strips put its CL
+up to 16 % above this one's).
 
 Batching: the batch is processed in chunks of ``chunk`` configurations (the last padded with
 copies of its first, sliced on the host, so that one compiled program serves every chunk); with
@@ -275,12 +300,15 @@ def _expand(panels: _Panels) -> _Panels:
     return jax.tree_util.tree_map(lambda v: v[..., None, :], panels)
 
 
-def _influence(point: tuple, panels: _Panels, with_source: bool):
+def _influence(point: tuple, panels: _Panels, with_source: bool, linear: tuple | None = None):
     """Doublet (and source) influence ``(..., M, N)`` of unit panels at points ``(..., M, 1)``.
 
     ``point`` holds the ``(x, y, z)`` arrays ``(..., M, 1)``, ``panels`` the constants
     ``(..., 1, N)``. Returns ``(D, S)`` of the module docstring (``S`` is ``None`` without
-    ``with_source``)."""
+    ``with_source``); with ``linear`` (the panels' collocation points, chordwise dual
+    directions and the dual's components along the four edges' inward normals, expanded like
+    ``panels``; it needs ``with_source``) also the two parts ``(arm, zterm)`` of the doublet's
+    chordwise moment, ``M = arm D + zterm`` (module docstring)."""
     r_vec = [tuple(p - c for p, c in zip(point, corner, strict=True))
              for corner in panels.corners]
     r = [jnp.sqrt(_dot(v, v)) for v in r_vec]
@@ -295,12 +323,20 @@ def _influence(point: tuple, panels: _Panels, with_source: bool):
     if not with_source:
         return doublet, None
     edges = 0.0
+    slope = 0.0  # the in-plane gradient of int dA / r along the dual direction
     for k in range(4):
         rs = r[k] + r[(k + 1) % 4]
         d = panels.length[k]
-        edges = edges + _dot(r_vec[k], panels.inward[k]) * jnp.log1p(2.0 * d / (rs - d))
+        line = jnp.log1p(2.0 * d / (rs - d))
+        edges = edges + _dot(r_vec[k], panels.inward[k]) * line
+        if linear is not None:
+            slope = slope + linear[2][k] * line
     z = _dot(r_vec[0], panels.normal) - panels.height
-    return doublet, -_INV_4PI * (edges - z * omega)
+    source = -_INV_4PI * (edges - z * omega)
+    if linear is None:
+        return doublet, source
+    arm = _dot(_sub(point, linear[0]), linear[1])
+    return doublet, source, (arm, _INV_4PI * z * slope)
 
 
 def _doublet_by_edges(r_vec: list, triangles: list) -> jax.Array:
@@ -415,45 +451,144 @@ def _mirrored(point: tuple) -> tuple:
     return point[0], -point[1], point[2]
 
 
-def _system(nodes: jax.Array, mirror: bool, weights: jax.Array | None = None):
+class _Layout(NamedTuple):
+    """What :func:`_system` hands on to the forces besides the matrices."""
+
+    points: jax.Array  # (C, N, 3) collocation points
+    fraction: jax.Array  # (C, n_span): where in its strip each strip's points lie (spanwise)
+    kutta: jax.Array  # (C, n_span, 6): each wake strength's coefficients on the unknowns ...
+    kutta_columns: np.ndarray  # (n_span, 6): ... of these panels
+
+
+def _collocation(corners: jax.Array, fraction: jax.Array, n_surface: int) -> jax.Array:
+    """Collocation points ``(C, N, 3)`` of panels ``(C, N, 4, 3)``: a surface panel's on the
+    line from the midpoint of its inboard edge to that of its outboard edge, at its strip's
+    ``fraction`` ``(C, n_span)``; a cap panel's at the mean of its corners."""
+    c, n_span = fraction.shape
+    surface = corners[:, :n_surface].reshape(c, n_span, -1, 4, 3)
+    inner = 0.5 * (surface[..., 0, :] + surface[..., 1, :])
+    outer = 0.5 * (surface[..., 3, :] + surface[..., 2, :])
+    points = inner + fraction[:, :, None, None] * (outer - inner)
+    return jnp.concatenate([points.reshape(c, n_surface, 3),
+                            jnp.mean(corners[:, n_surface:], axis=-2)], axis=1)
+
+
+def _chordwise(corners: jax.Array, points: jax.Array, fraction: jax.Array,
+               normal: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The chordwise reconstruction of the doublet strength on surface panels ``(C, n_span,
+    strip, 4, 3)`` with collocation points ``(C, n_span, strip, 3)`` and normals (same).
+
+    Returns the weights ``(C, n_span, strip, 5)`` of the derivative along the strip's line of
+    collocation points on the unknowns at offsets ``-2..2`` (second order; one-sided at the two
+    trailing-edge panels), the distances measured along the surface through the point where
+    the line crosses the shared edge; and the dual direction ``(C, n_span, strip, 3)`` of each
+    panel, the vector of its tangent plane with a unit component along the line and none along
+    the spanwise direction, so that the reconstruction ``mu_j + dmu/dl (dual . (Q - P_j))`` is
+    constant along the span of the panel."""
+    f = fraction[:, :, None, None]
+    c1, c2, c3, c4 = (corners[..., k, :] for k in range(4))
+    back, front = c1 + f * (c4 - c1), c2 + f * (c3 - c2)
+
+    def distance(a, b):
+        return jnp.sqrt(jnp.sum((a - b) ** 2, axis=-1))
+
+    h = distance(points[..., :-1, :], front[..., :-1, :]) + distance(back[..., 1:, :],
+                                                                     points[..., 1:, :])
+    hm, hp = h[..., :-1], h[..., 1:]
+    zero = jnp.zeros_like(hm)
+    inner = jnp.stack([zero, -hp / (hm * (hm + hp)), (hp - hm) / (hm * hp),
+                       hm / (hp * (hm + hp)), zero], axis=-1)
+    h1, h2 = h[..., 0], h[..., 0] + h[..., 1]
+    zero = jnp.zeros_like(h1)
+    first = jnp.stack([zero, zero, -(h1 + h2) / (h1 * h2), h2 / (h1 * (h2 - h1)),
+                       -h1 / (h2 * (h2 - h1))], axis=-1)
+    h1, h2 = h[..., -1], h[..., -1] + h[..., -2]
+    last = jnp.stack([h1 / (h2 * (h2 - h1)), -h2 / (h1 * (h2 - h1)), (h1 + h2) / (h1 * h2),
+                      zero, zero], axis=-1)
+    weights = jnp.concatenate([first[..., None, :], inner, last[..., None, :]], axis=-2)
+    along = _tangential(front - back, normal)
+    span = _tangential(0.5 * (c3 + c4) - 0.5 * (c1 + c2), normal)
+    across = jnp.cross(span, normal)
+    dual = across / jnp.sum(across * along, axis=-1, keepdims=True)
+    return weights, dual
+
+
+def _shifted(v: jax.Array, offset: int) -> jax.Array:
+    """``v[..., i - offset]`` at ``i`` along the last axis, zero where out of range."""
+    if offset == 0:
+        return v
+    pad = [(0, 0)] * (v.ndim - 1)
+    if offset > 0:
+        return jnp.pad(v[..., :-offset], pad + [(offset, 0)])
+    return jnp.pad(v[..., -offset:], pad + [(0, -offset)])
+
+
+def _system(nodes: jax.Array, mirror: bool, weights: jax.Array | None = None,
+            fraction: jax.Array | None = None):
     """The system of a chunk of node grids ``(C, n_span + 1, 2 n_chord + 1, 3)``.
 
-    Returns the Kutta-folded doublet matrix ``(C, N, N)``; the source matrix ``(C, N, N)``, or
-    with ``weights`` ``(C, N)`` only its product with them, ``(C, N)`` (the right-hand side,
-    without forming the matrix); the panel constants; and the corners ``(C, N, 4, 3)``.
+    Returns the system matrix ``(C, N, N)`` (the doublets with their chordwise reconstruction
+    and the Kutta-folded wake); the source matrix ``(C, N, N)``, or with ``weights`` ``(C, N)``
+    only its product with them, ``(C, N)`` (the right-hand side, without forming the matrix);
+    the panel constants; the corners ``(C, N, 4, 3)``; and the :class:`_Layout`.
     """
     n_span, n_nodes = nodes.shape[-3] - 1, nodes.shape[-2]
     n_chord = (n_nodes - 1) // 2
     corners = wingmesh.panel_corners(nodes, mirror)
     panels = _panels(corners)
-    centre = jnp.mean(corners, axis=-2)  # (C, N, 3)
+    strip_size = 2 * n_chord
+    n_surface = n_span * strip_size
+    c, n = corners.shape[0], corners.shape[1]
+    if fraction is None:
+        fraction = jnp.full((c, n_span), 0.5, nodes.dtype)
+    points = _collocation(corners, fraction, n_surface)  # (C, N, 3)
+
+    # the chordwise reconstruction, in coordinates about each strip's trailing-edge node (its
+    # distances near the trailing edge are a few 1e-4 chords; see below)
+    origin = nodes[:, :-1, 0, :]  # (C, n_span, 3)
+    caps = [np.full(n_chord, n_span - 1)] + ([] if mirror else [np.zeros(n_chord, int)])
+    point_strip = np.concatenate([np.arange(n_surface) // strip_size, *caps])
+    local = _collocation(corners - origin[:, point_strip, None, :], fraction, n_surface)
+    strips = (corners[:, :n_surface].reshape(c, n_span, strip_size, 4, 3)
+              - origin[:, :, None, None, :])
+    local_points = local[:, :n_surface].reshape(c, n_span, strip_size, 3)
+    normal = jnp.stack(panels.normal, axis=-1)
+    derivative, dual = _chordwise(strips, local_points, fraction,
+                                  normal[:, :n_surface].reshape(c, n_span, strip_size, 3))
+    dual_all = jnp.concatenate([dual.reshape(c, n_surface, 3),
+                                jnp.zeros((c, n - n_surface, 3), dual.dtype)], axis=1)
+    linear = (_components(points), _components(dual_all),
+              tuple(_dot(inward, _components(dual_all)) for inward in panels.inward))
+
     # within a strip, panels of the two surfaces face each other closely near the trailing
     # edge: the edge formula there instead of the triangles' (see _doublet_by_edges); _pairs
     # leaves those entries out
-    strip_size = 2 * n_chord
-    n_surface = n_span * strip_size
-    strip_of = np.full(corners.shape[-3], -1)
+    strip_of = np.full(n, -1)
     strip_of[:n_surface] = np.arange(n_surface) // strip_size
-    doublet, source = _pairs(centre, panels, mirror, weights, strip_of)
+    doublet, source, moment = _pairs(points, panels, mirror, weights, strip_of, linear)
 
     # the near pairs and the wake in coordinates about each strip's trailing-edge node: near
     # the trailing edge the two surfaces are a few 1e-4 chords apart, where a collocation point
     # rounded to float32 in the wing's coordinates (metres from the root) would move the lift by
     # 1e-4; differences of nearby corners are exact
-    c = corners.shape[0]
-    origin = nodes[:, :-1, 0, :]  # (C, n_span, 3)
-    caps = [np.full(n_chord, n_span - 1)] + ([] if mirror else [np.zeros(n_chord, int)])
-    point_strip = np.concatenate([np.arange(n_surface) // strip_size, *caps])
-    local = jnp.mean(corners - origin[:, point_strip, None, :], axis=-2)  # (C, N, 3)
-    strips = (corners[:, :n_surface].reshape(c, n_span, strip_size, 4, 3)
-              - origin[:, :, None, None, :])
-    near = _near_blocks(local[:, :n_surface].reshape(c, n_span, strip_size, 3), strips)
+    near = _near_blocks(local_points, strips)
     first = (np.arange(n_span) * strip_size)[:, None, None]
     rows = first + np.arange(strip_size)[None, :, None]
     cols = first + np.arange(strip_size)[None, None, :]
     doublet = doublet.at[..., rows, cols].add(near)
+    arm = (jnp.einsum("csik,csjk->csij", local_points, dual)
+           - jnp.sum(local_points * dual, axis=-1)[:, :, None, :])  # (P_i - P_j) . dual_j
+    moment = moment.at[..., rows, cols].add(arm * near)
+
+    # the reconstruction: the moments' columns onto the unknowns of each panel's derivative
+    moments = moment[..., :n_surface].reshape(c, n, n_span, strip_size)
+    spread = sum(_shifted(moments * derivative[:, None, :, :, k], k - 2) for k in range(5))
+    doublet = doublet.at[..., :n_surface].add(spread.reshape(c, n, n_surface))
+
     # semi-infinite wake panels from the trailing-edge segments of the strips along +x, and the
-    # Kutta condition mu_w = mu_upper - mu_lower: their columns onto the trailing-edge columns
+    # Kutta condition: the wake strength is the jump of the reconstructed doublet strength at
+    # the trailing edge, mu_w = [mu + dmu/dl dual . (T - P)]_upper - [...]_lower at the point T
+    # of the edge at the strip's fraction; its columns onto those unknowns
     te = 0.5 * (nodes[..., :, 0, :] + nodes[..., :, -1, :])  # (C, n_span + 1, 3)
     to_te = local[:, :, None, :] - (te[:, None, :, :] - origin[:, :, None, :])[:, point_strip]
     w = _wake_influence(_components(to_te[:, :, :-1]), _components(to_te[:, :, 1:]))
@@ -462,15 +597,26 @@ def _system(nodes: jax.Array, mirror: bool, weights: jax.Array | None = None):
         to_te = ((local * flip)[:, :, None, :]
                  + (origin[:, :, None, :] * flip - te[:, None, :, :])[:, point_strip])
         w = w + _wake_influence(_components(to_te[:, :, :-1]), _components(to_te[:, :, 1:]))
-    strip = np.arange(n_span) * strip_size
-    doublet = doublet.at[..., strip + strip_size - 1].add(w)
-    doublet = doublet.at[..., strip].add(-w)
-    return doublet, source, panels, corners
+    edge_inner, edge_outer = te[:, :-1] - origin, te[:, 1:] - origin
+    edge_point = edge_inner + fraction[..., None] * (edge_outer - edge_inner)  # (C, n_span, 3)
+    reach_u = jnp.sum((edge_point - local_points[:, :, -1]) * dual[:, :, -1], axis=-1)
+    reach_l = jnp.sum((edge_point - local_points[:, :, 0]) * dual[:, :, 0], axis=-1)
+    d_u, d_l = derivative[:, :, -1], derivative[:, :, 0]  # (C, n_span, 5)
+    kutta = jnp.stack([1.0 + reach_u * d_u[..., 2], reach_u * d_u[..., 1],
+                       reach_u * d_u[..., 0], -1.0 - reach_l * d_l[..., 2],
+                       -reach_l * d_l[..., 3], -reach_l * d_l[..., 4]], axis=-1)
+    start = np.arange(n_span)[:, None] * strip_size
+    kutta_columns = start + np.array([strip_size - 1, strip_size - 2, strip_size - 3, 0, 1, 2])
+    doublet = doublet.at[..., kutta_columns.ravel()].add(
+        (w[..., :, None] * kutta[:, None, :, :]).reshape(c, n, 6 * n_span))
+    return doublet, source, panels, corners, _Layout(points, fraction, kutta, kutta_columns)
 
 
 def _pairs(centre: jax.Array, panels: _Panels, mirror: bool, weights: jax.Array | None,
-           strip_of: np.ndarray) -> tuple[jax.Array, jax.Array]:
-    """Doublet and source influence of every panel at every collocation point (and its image).
+           strip_of: np.ndarray, linear: tuple) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Doublet and source influence and the doublet's chordwise moment (``linear`` as
+    :func:`_influence` takes it, unexpanded) of every panel at every collocation point (and
+    its image).
 
     The rows are computed :data:`_ROW_BLOCK` at a time (``lax.map``), so that the dozens of
     intermediate arrays of a block stay in the cache (one pass over whole ``(C, N, N)`` arrays
@@ -478,11 +624,13 @@ def _pairs(centre: jax.Array, panels: _Panels, mirror: bool, weights: jax.Array 
     barrier keeps XLA from recomputing them inside the pair loop). The doublet's own-panel
     entries are the inside limit ``-1/2``; the direct (not the image) doublet entries of a
     point and a panel of the same strip (``strip_of``: each panel's strip, -1 for the caps)
-    are left 0, for the caller's edge formula. With ``weights`` the source rows are contracted
-    with them at once (module docstring: the right-hand side).
+    are left 0, for the caller's edge formula, and so are their moments' ``arm D`` parts. With
+    ``weights`` the source rows are contracted with them at once (module docstring: the
+    right-hand side).
     """
     c, n = centre.shape[0], centre.shape[1]
-    wide = jax.lax.optimization_barrier(_expand(panels))
+    wide, wide_linear = jax.lax.optimization_barrier((_expand(panels), jax.tree_util.tree_map(
+        lambda v: v[..., None, :], linear)))
     blocks = -(-n // _ROW_BLOCK)
     pad = blocks * _ROW_BLOCK - n
     padded = jnp.concatenate([centre, jnp.repeat(centre[:, :1], pad, axis=1)], axis=1)
@@ -493,27 +641,31 @@ def _pairs(centre: jax.Array, panels: _Panels, mirror: bool, weights: jax.Array 
     def block(args):
         points, row, strip = args  # (C, block, 3), (block,), (block,)
         point = tuple(points[..., k][..., None] for k in range(3))
-        doublet, source = _influence(point, wide, True)
+        doublet, source, (arm, zterm) = _influence(point, wide, True, wide_linear)
         zero = jnp.zeros((), centre.dtype)
         doublet = jnp.where((strip[:, None] == col_strip[None, :]) & (strip[:, None] >= 0),
                             zero, doublet)
         doublet = jnp.where(row[:, None] == jnp.arange(n)[None, :],
                             jnp.asarray(-0.5, centre.dtype), doublet)
+        moment = arm * doublet + zterm
         if mirror:
-            image_d, image_s = _influence(_mirrored(point), wide, True)
+            image_d, image_s, (arm, zterm) = _influence(_mirrored(point), wide, True,
+                                                        wide_linear)
             doublet, source = doublet + image_d, source + image_s
+            moment = moment + arm * image_d + zterm
         if weights is not None:
             source = jnp.einsum("cij,cj->ci", source, weights)
-        return doublet, source
+        return doublet, source, moment
 
     points = padded.reshape(c, blocks, _ROW_BLOCK, 3).transpose(1, 0, 2, 3)
-    doublet, source = jax.lax.map(block, (points, jnp.asarray(rows), jnp.asarray(row_strip)))
+    doublet, source, moment = jax.lax.map(block, (points, jnp.asarray(rows),
+                                                  jnp.asarray(row_strip)))
 
     def rows_back(v):  # (blocks, C, block, ...) -> (C, N, ...)
         v = jnp.moveaxis(v, 0, 1)
         return v.reshape((c, blocks * _ROW_BLOCK) + v.shape[3:])[:, :n]
 
-    return rows_back(doublet), rows_back(source)
+    return rows_back(doublet), rows_back(source), rows_back(moment)
 
 
 # --------------------------------------------------------------------------- solvers
@@ -657,8 +809,25 @@ def _line_derivative(f: jax.Array, back: jax.Array, front: jax.Array, image_star
     return jnp.concatenate([first, inner, g[..., -1:]], axis=-1)
 
 
-def _surface_gradient(f: jax.Array, corners: jax.Array, normal: jax.Array, mirror: bool
-                      ) -> jax.Array:
+def _line_derivative_second(f: jax.Array, back: jax.Array, front: jax.Array,
+                            image_start: bool) -> jax.Array:
+    """:func:`_line_derivative` with second-order one-sided ends (three points)."""
+    inner = _line_derivative(f, back, front, image_start)
+    h = front[..., :-1] + back[..., 1:]
+    h1, h2 = h[..., -1], h[..., -1] + h[..., -2]
+    last = ((h1 + h2) / (h1 * h2) * f[..., -1] - h2 / (h1 * (h2 - h1)) * f[..., -2]
+            + h1 / (h2 * (h2 - h1)) * f[..., -3])
+    out = inner.at[..., -1].set(last)
+    if not image_start:
+        h1, h2 = h[..., 0], h[..., 0] + h[..., 1]
+        first = (-(h1 + h2) / (h1 * h2) * f[..., 0] + h2 / (h1 * (h2 - h1)) * f[..., 1]
+                 - h1 / (h2 * (h2 - h1)) * f[..., 2])
+        out = out.at[..., 0].set(first)
+    return out
+
+
+def _surface_gradient(f: jax.Array, corners: jax.Array, normal: jax.Array, mirror: bool,
+                      fraction: jax.Array | None = None) -> jax.Array:
     """Surface gradient ``(C, n_span, 2 n_chord, 3)`` of ``f (C, n_span, 2 n_chord)``.
 
     ``corners`` ``(C, n_span, 2 n_chord, 4, 3)`` and ``normal`` ``(C, n_span, 2 n_chord, 3)``
@@ -668,13 +837,18 @@ def _surface_gradient(f: jax.Array, corners: jax.Array, normal: jax.Array, mirro
     panel, and the gradient is the vector of the tangent plane with these two components.
     """
     c1, c2, c3, c4 = (corners[..., k, :] for k in range(4))
-    centre = 0.25 * (c1 + c2 + c3 + c4)
+    span_back, span_front = 0.5 * (c1 + c2), 0.5 * (c4 + c3)
+    if fraction is None:
+        centre = 0.25 * (c1 + c2 + c3 + c4)
+        chord_back, chord_front = 0.5 * (c1 + c4), 0.5 * (c2 + c3)
+    else:
+        t = fraction[:, :, None, None]
+        centre = span_back + t * (span_front - span_back)
+        chord_back, chord_front = c1 + t * (c4 - c1), c2 + t * (c3 - c2)
 
     def distance(a, b):
         return jnp.sqrt(jnp.sum((a - b) ** 2, axis=-1))
 
-    chord_back, chord_front = 0.5 * (c1 + c4), 0.5 * (c2 + c3)
-    span_back, span_front = 0.5 * (c1 + c2), 0.5 * (c4 + c3)
     d_c = _line_derivative(f, distance(centre, chord_back), distance(centre, chord_front),
                            False)
     d_s = jnp.swapaxes(_line_derivative(  # spanwise lines last; the root's image neighbour
@@ -706,15 +880,20 @@ def _log_moment(u: jax.Array) -> jax.Array:
                      0.0)
 
 
-def _trefftz(te: jax.Array, gamma: jax.Array, mirror: bool) -> jax.Array:
+def _trefftz(te: jax.Array, gamma: jax.Array, mirror: bool, at: jax.Array | None = None
+             ) -> jax.Array:
     """Induced drag ``D / rho`` of the wake's trace in the Trefftz plane (module docstring).
 
     ``te`` ``(C, n_span + 1, 3)`` are the trailing-edge nodes, ``gamma`` ``(C, n_span)`` the
-    strips' circulations (the wake strengths), placed at the midpoints of the strips' trailing
-    edges in the ``y-z`` plane; with ``mirror`` the image strips are added across ``y = 0``.
+    strips' circulations (the wake strengths), placed at the points ``at`` ``(C, n_span, 3)``
+    of the strips' trailing edges (default: their midpoints) in the ``y-z`` plane; with
+    ``mirror`` the image strips are added across ``y = 0``.
     """
     yz = te[..., 1:]
-    centres = 0.5 * (yz[..., :-1, :] + yz[..., 1:, :])  # (C, n_span, 2)
+    if at is None:
+        centres = 0.5 * (yz[..., :-1, :] + yz[..., 1:, :])  # (C, n_span, 2)
+    else:
+        centres = at[..., 1:]
     zero = jnp.zeros_like(gamma[..., :1])
     if mirror:
         flip = jnp.asarray([-1.0, 1.0], te.dtype)
@@ -749,8 +928,10 @@ def _trefftz(te: jax.Array, gamma: jax.Array, mirror: bool) -> jax.Array:
 
 
 def _solve_chunk(nodes: jax.Array, area: jax.Array, chord: jax.Array, alpha: jax.Array,
-                 mirror: bool, with_cp: bool, solver: str) -> tuple[Coefficients, jax.Array]:
-    """Solve a chunk: ``nodes (C, n_span + 1, 2 n_chord + 1, 3)``, ``alpha (C,)`` radians.
+                 fraction: jax.Array, mirror: bool, with_cp: bool, solver: str
+                 ) -> tuple[Coefficients, jax.Array]:
+    """Solve a chunk: ``nodes (C, n_span + 1, 2 n_chord + 1, 3)``, ``alpha (C,)`` radians,
+    ``fraction (C, n_span)`` the strips' collocation fractions (:class:`wingmesh.Mesh`).
 
     Returns the coefficients and which systems the solver settled (all for ``"direct"``)."""
     n_span, n_chord = nodes.shape[-3] - 1, (nodes.shape[-2] - 1) // 2
@@ -758,17 +939,18 @@ def _solve_chunk(nodes: jax.Array, area: jax.Array, chord: jax.Array, alpha: jax
     corners = wingmesh.panel_corners(nodes, mirror)
     normal = _panels(corners).normal
     q_dot_n = ca[:, None] * normal[0] + sa[:, None] * normal[2]  # (C, N): -sigma
-    doublet, rhs, panels, corners = _system(nodes, mirror, q_dot_n)
+    doublet, rhs, panels, corners, layout = _system(nodes, mirror, q_dot_n, fraction)
     if solver == "gmres":
         mu, converged = _solve_gmres(doublet, rhs, n_span, 2 * n_chord)
     else:
         mu = jnp.linalg.solve(doublet, rhs[..., None])[..., 0]
         converged = jnp.ones(mu.shape[0], bool)
-    return _forces(nodes, corners, panels, mu, area, chord, alpha, mirror, with_cp), converged
+    return (_forces(nodes, corners, panels, layout, mu, area, chord, alpha, mirror, with_cp),
+            converged)
 
 
-def _forces(nodes: jax.Array, corners: jax.Array, panels: _Panels, mu: jax.Array,
-            area: jax.Array, chord: jax.Array, alpha: jax.Array, mirror: bool,
+def _forces(nodes: jax.Array, corners: jax.Array, panels: _Panels, layout: _Layout,
+            mu: jax.Array, area: jax.Array, chord: jax.Array, alpha: jax.Array, mirror: bool,
             with_cp: bool) -> Coefficients:
     """The coefficients of a chunk's solution ``mu (C, N)`` (module docstring)."""
     n_span, n_chord = nodes.shape[-3] - 1, (nodes.shape[-2] - 1) // 2
@@ -777,14 +959,27 @@ def _forces(nodes: jax.Array, corners: jax.Array, panels: _Panels, mu: jax.Array
     grid = (nodes.shape[0], n_span, 2 * n_chord)
     mu_s = mu[:, :surface].reshape(grid)
     centre = jnp.mean(corners[:, :surface], axis=-2).reshape(grid + (3,))
+    point = layout.points[:, :surface].reshape(grid + (3,))
     normal = jnp.stack(panels.normal, axis=-1)[:, :surface].reshape(grid + (3,))
     surface_corners = corners[:, :surface].reshape(grid + (4, 3))
-    c1, _, c3, c4 = (surface_corners[..., k, :] for k in range(4))
-    area_vector = 0.5 * jnp.cross(c3 - c1, c4 - surface_corners[..., 1, :])
-    # the total potential mu + Q . r, whose normal derivative is zero on the surface
-    total = mu_s + ca[:, None, None] * centre[..., 0] + sa[:, None, None] * centre[..., 2]
-    v = _surface_gradient(total, surface_corners, normal, mirror)
-    cp = 1.0 - jnp.sum(v * v, axis=-1)  # (C, n_span, 2 n_chord)
+    c1, c2, c3, c4 = (surface_corners[..., k, :] for k in range(4))
+    area_vector = 0.5 * jnp.cross(c3 - c1, c4 - c2)
+    # the total potential mu + Q . r at the collocation points, whose normal derivative is zero
+    # on the surface, moved along the span to the panels' centres (by its derivative along the
+    # strips' lines of points), where the surface gradient takes its differences
+    total = mu_s + ca[:, None, None] * point[..., 0] + sa[:, None, None] * point[..., 2]
+    inner, outer = 0.5 * (c1 + c2), 0.5 * (c4 + c3)
+
+    def distance(a, b):
+        return jnp.sqrt(jnp.sum((a - b) ** 2, axis=-1))
+
+    v = _surface_gradient(total, surface_corners, normal, mirror, layout.fraction)
+    cp = 1.0 - jnp.sum(v * v, axis=-1)  # (C, n_span, 2 n_chord), at the collocation points
+    along_span = jnp.swapaxes(_line_derivative_second(
+        jnp.swapaxes(cp, -1, -2), jnp.swapaxes(distance(point, inner), -1, -2),
+        jnp.swapaxes(distance(point, outer), -1, -2), mirror), -1, -2)
+    span_dir = _tangential(outer - inner, normal)
+    cp = cp + along_span * jnp.sum((centre - point) * span_dir, axis=-1)  # at the centres
 
     halves = 2.0 if mirror else 1.0
     force = -cp[..., None] * area_vector  # per dynamic pressure
@@ -799,8 +994,9 @@ def _forces(nodes: jax.Array, corners: jax.Array, panels: _Panels, mu: jax.Array
     te = 0.5 * (nodes[:, :, 0, :] + nodes[:, :, -1, :])
     y_nodes = te[..., 1]
     dy = jnp.diff(y_nodes, axis=-1)
-    gamma = mu_s[..., -1] - mu_s[..., 0]  # the wake strengths (Kutta)
-    cdi = 2.0 * _trefftz(te, gamma, mirror) / area
+    gamma = jnp.sum(layout.kutta * mu[:, layout.kutta_columns], axis=-1)  # the wake strengths
+    at = te[:, :-1] + layout.fraction[..., None] * (te[:, 1:] - te[:, :-1])
+    cdi = 2.0 * _trefftz(te, gamma, mirror, at) / area
     cl_kj = 2.0 * halves * jnp.sum(gamma * dy, axis=-1) / area
     return Coefficients(
         CL=cl, CDi=cdi, CD_pressure=cd_p, CL_CD=cl / cdi, Cm=cm, CL_kj=cl_kj,
@@ -817,14 +1013,19 @@ def influence(mesh: wingmesh.Mesh) -> tuple[jax.Array, jax.Array]:
     nodes = mesh.nodes
     batch = nodes.shape[:-3]
     flat = nodes.reshape((-1,) + nodes.shape[-3:])
-    doublet, source = _matrices(flat, mesh.mirror)
+    fraction = None
+    if mesh.collocation is not None:
+        fraction = jnp.broadcast_to(mesh.collocation, batch + (nodes.shape[-3] - 1,)).reshape(
+            flat.shape[0], -1)
+    doublet, source = _matrices(flat, mesh.mirror, fraction)
     n = doublet.shape[-1]
     return doublet.reshape(batch + (n, n)), source.reshape(batch + (n, n))
 
 
 @partial(jax.jit, static_argnames=("mirror",))
-def _matrices(nodes: jax.Array, mirror: bool) -> tuple[jax.Array, jax.Array]:
-    return _system(nodes, mirror)[:2]
+def _matrices(nodes: jax.Array, mirror: bool, fraction: jax.Array | None
+              ) -> tuple[jax.Array, jax.Array]:
+    return _system(nodes, mirror, None, fraction)[:2]
 
 
 # --------------------------------------------------------------------------- batching
@@ -837,14 +1038,16 @@ def _core_parameters(params: jax.Array, n_chord: int, n_span: int, span_spacing:
     mesh = wingmesh.mesh(p[0], p[1], p[2], p[3], root=(p[4], p[5], p[6]),
                          tip=(p[7], p[8], p[9]), dihedral_deg=p[10], twist_deg=p[11],
                          n_chord=n_chord, n_span=n_span, span_spacing=span_spacing)
-    return _solve_chunk(mesh.nodes, mesh.area, mesh.chord, jnp.deg2rad(p[12]), True, with_cp,
-                        solver)
+    return _solve_chunk(mesh.nodes, mesh.area, mesh.chord, jnp.deg2rad(p[12]),
+                        mesh.collocation, True, with_cp, solver)
 
 
 @partial(jax.jit, static_argnames=("mirror", "with_cp", "solver"))
 def _core_mesh(nodes: jax.Array, area: jax.Array, chord: jax.Array, alpha: jax.Array,
-               mirror: bool, with_cp: bool, solver: str) -> tuple[Coefficients, jax.Array]:
-    return _solve_chunk(nodes, area, chord, jnp.deg2rad(alpha), mirror, with_cp, solver)
+               fraction: jax.Array, mirror: bool, with_cp: bool, solver: str
+               ) -> tuple[Coefficients, jax.Array]:
+    return _solve_chunk(nodes, area, chord, jnp.deg2rad(alpha), fraction, mirror, with_cp,
+                        solver)
 
 
 def _chunk_size(chunk: int, total: int) -> int:
@@ -992,28 +1195,33 @@ def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
     flat_nodes = jnp.broadcast_to(nodes.astype(dtype), shape + grid).reshape((total,) + grid)
     flat = [jnp.broadcast_to(jnp.asarray(v, dtype), shape).reshape(total)
             for v in (mesh.area, mesh.chord, alpha_deg)]
+    n_span = grid[0] - 1
+    fraction = 0.5 if mesh.collocation is None else jnp.asarray(mesh.collocation, dtype)
+    fraction = jnp.broadcast_to(fraction, shape + (n_span,)).reshape(total, n_span)
     core = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver=solver)
     direct = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver="direct")
-    return _run(core, direct, (flat_nodes, *flat), _chunk_size(chunk, total), shape, devices)
+    return _run(core, direct, (flat_nodes, *flat[:3], fraction), _chunk_size(chunk, total),
+                shape, devices)
 
 
 def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
                  sweep_deg: ArrayLike, *, root=(12.0, 2.0, 0.4), tip=(12.0, 2.0, 0.4),
                  dihedral_deg: ArrayLike = 0.0, twist_deg: ArrayLike = 0.0,
                  alpha_deg: ArrayLike = 3.0, n_chord: int = 20, n_span: int = 10,
-                 span_spacing: str = "cosine", chunk: int = 32, with_cp: bool = False,
+                 span_spacing: str = "full-cosine", chunk: int = 32, with_cp: bool = False,
                  check: bool = True, solver: str = "gmres", devices=None) -> Coefficients:
     """Panel solution of the morphing wing of :func:`wingmesh.mesh` (module docstring).
 
-    ``span`` (m, tip to tip), ``root_chord``, ``tip_chord`` (m), ``sweep_deg`` (leading edge),
-    the ``root`` and ``tip`` sections (thickness % chord, camber % chord, location of max camber;
+    ``span`` (m, tip to tip), ``root_chord``, ``tip_chord`` (m), ``sweep_deg`` (leading edge), the
+    ``root`` and ``tip`` sections (thickness % chord, camber % chord, location of max camber;
     default NACA 2412), ``dihedral_deg``, ``twist_deg`` (tip relative to root, about the quarter
     chord) and ``alpha_deg`` all broadcast to the result shape ``S``; each configuration is one
-    solve. The default mesh, ``n_chord = 20`` panels per surface and ``n_span = 10``
-    cosine-spaced strips, has 420 panels on the half wing (400 on the surfaces, 20 on the tip
-    cap). The mesh is built inside the compiled core, chunk by chunk. ``check`` validates the
-    inputs on the host first (:func:`wingmesh.validate`; it needs concrete values). ``chunk``,
-    ``with_cp``, ``solver`` and ``devices`` as in :func:`solve`.
+    solve. The default mesh, ``n_chord = 20`` panels per surface and ``n_span = 10`` strips
+    clustered at the root and the tip (``"full-cosine"``; ``span_spacing`` as :func:`wingmesh.mesh`
+    takes it), has 420 panels on the half wing (400 on the surfaces, 20 on the tip cap). The mesh is
+    built inside the compiled core, chunk by chunk. ``check`` validates the inputs on the host first
+    (:func:`wingmesh.validate`; it needs concrete values). ``chunk``, ``with_cp``, ``solver`` and
+    ``devices`` as in :func:`solve`.
     """
     _check_solver(solver)
     values = (span, root_chord, tip_chord, sweep_deg, *root, *tip, dihedral_deg, twist_deg,

@@ -42,7 +42,7 @@ LIMITS = {"span": (5.0, 12.0), "root_chord": (2.0, 4.0), "tip_chord": (0.5, 2.0)
 COEFFICIENTS = ("CL", "CDi", "CD_pressure", "CL_CD", "Cm")
 #: The panel method's default mesh: panels per surface chordwise, strips on the half span.
 DEFAULT_MESH = (20, 10)
-_CACHE_VERSION = 1  # bump when the panel method's numbers change
+_CACHE_VERSION = 2  # bump when the panel method's numbers change
 
 
 def _states_ok(v) -> bool:

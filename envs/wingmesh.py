@@ -39,8 +39,12 @@ Panels
 ------
 Chordwise, ``n_chord`` panels per surface between cosine-spaced stations (clustered at the
 leading and trailing edges). Spanwise, ``n_span`` strips on the half span between stations
-``eta_j``: ``"cosine"`` spacing ``eta_j = sin(pi j / (2 n_span))`` (half-cosine, clustered
-toward the tip, where the load falls fastest) or ``"uniform"`` ``eta_j = j / n_span``.
+``eta_j``: ``"full-cosine"`` (the default) ``eta_j = (1 - cos(pi j / n_span)) / 2``, clustered at
+the tip, where the load falls fastest, and at the root, where a swept wing kinks into its image;
+``"cosine"`` ``eta_j = sin(pi j / (2 n_span))`` (half-cosine, clustered toward the tip only); or
+``"uniform"`` ``eta_j = j / n_span``. The mesh carries each strip's collocation fraction, the
+middle of the strip in the spacing's parameter (:func:`span_fractions`, used by
+:mod:`panel3d`).
 
 The nodes form a structured grid ``nodes[..., j, k, :]``: station ``j = 0..n_span`` (root to
 tip) and chordwise node ``k = 0..2 n_chord``, running as in :func:`naca.coordinates` from the
@@ -98,6 +102,7 @@ __all__ = [
     "mesh",
     "panel_corners",
     "reference_area",
+    "span_fractions",
     "span_stations",
     "validate",
 ]
@@ -107,12 +112,12 @@ MIN_N_CHORD = 4
 #: Smallest spanwise strip count on the half span :func:`validate` accepts.
 MIN_N_SPAN = 2
 #: Spanwise spacings of :func:`span_stations`.
-SPACINGS = ("cosine", "uniform")
+SPACINGS = ("cosine", "uniform", "full-cosine")
 # Largest sweep, dihedral and twist magnitude (deg): at 90 the tangent is infinite.
 _MAX_ANGLE = 90.0
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["nodes", "area", "chord"],
+@partial(jax.tree_util.register_dataclass, data_fields=["nodes", "area", "chord", "collocation"],
          meta_fields=["mirror"])
 @dataclass(frozen=True)
 class Mesh:
@@ -129,6 +134,10 @@ class Mesh:
     area: jax.Array
     chord: jax.Array
     mirror: bool = field(default=True)
+    #: ``B + (n_span,)``: where in each strip (0 inboard, 1 outboard) its collocation points
+    #: lie, the middle of the strip in its spacing's parameter (:func:`span_fractions`);
+    #: ``None``: the middle of the strip
+    collocation: jax.Array | None = field(default=None)
 
     @property
     def n_span(self) -> int:
@@ -205,10 +214,31 @@ def span_stations(n_span: int, spacing: str = "cosine", dtype=jnp.float32) -> ja
     if spacing not in SPACINGS:
         raise ValueError(f"span_spacing: expected one of {', '.join(SPACINGS)}, "
                          f"got {spacing!r}")
-    j = np.arange(n_span + 1, dtype=np.float64) / n_span
-    eta = np.sin(0.5 * np.pi * j) if spacing == "cosine" else j
+    eta = _stations(np.arange(n_span + 1, dtype=np.float64) / n_span, spacing)
     eta[0], eta[-1] = 0.0, 1.0
     return jnp.asarray(eta, dtype=dtype)
+
+
+def _stations(t: np.ndarray, spacing: str) -> np.ndarray:
+    """The station ``eta`` at the spacing's parameter ``t`` (0 root, 1 tip)."""
+    if spacing == "cosine":
+        return np.sin(0.5 * np.pi * t)
+    if spacing == "full-cosine":
+        return 0.5 * (1.0 - np.cos(np.pi * t))
+    return t.copy()
+
+
+def span_fractions(n_span: int, spacing: str = "cosine", dtype=jnp.float32) -> jax.Array:
+    """Where the collocation points of each strip lie ``(n_span,)``, 0 at its inboard and 1 at
+    its outboard station: at the middle of the strip in the spacing's parameter, where the
+    load, smooth in that parameter (the lifting-line angle for ``"cosine"``), is best
+    sampled."""
+    if spacing not in SPACINGS:
+        raise ValueError(f"span_spacing: expected one of {', '.join(SPACINGS)}, "
+                         f"got {spacing!r}")
+    j = np.arange(n_span, dtype=np.float64)
+    inner, middle, outer = (_stations((j + k) / n_span, spacing) for k in (0.0, 0.5, 1.0))
+    return jnp.asarray((middle - inner) / (outer - inner), dtype=dtype)
 
 
 @partial(jax.jit, static_argnames=("n_chord", "n_span", "span_spacing"))
@@ -216,7 +246,7 @@ def mesh(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike, sweep_deg
          *, root: tuple[ArrayLike, ArrayLike, ArrayLike] = (12.0, 2.0, 0.4),
          tip: tuple[ArrayLike, ArrayLike, ArrayLike] = (12.0, 2.0, 0.4),
          dihedral_deg: ArrayLike = 0.0, twist_deg: ArrayLike = 0.0, n_chord: int = 20,
-         n_span: int = 10, span_spacing: str = "cosine") -> Mesh:
+         n_span: int = 10, span_spacing: str = "full-cosine") -> Mesh:
     """The starboard half-wing mesh of the module docstring, for a batch of wings.
 
     Parameters
@@ -236,7 +266,8 @@ def mesh(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike, sweep_deg
     n_chord, n_span : int
         Panels per surface chordwise, strips on the half span (static).
     span_spacing : str
-        ``"cosine"`` (half-cosine, clustered at the tip) or ``"uniform"`` (static).
+        ``"full-cosine"`` (clustered at root and tip), ``"cosine"`` (half-cosine, clustered at
+        the tip) or ``"uniform"`` (static).
 
     All array inputs broadcast to a batch shape ``B``; the mesh's ``nodes`` are
     ``B + (n_span + 1, 2 n_chord + 1, 3)``. The inputs are not checked (see :func:`validate`).
@@ -271,7 +302,8 @@ def mesh(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike, sweep_deg
     z_le = (y * jnp.tan(jnp.deg2rad(dihedral))[..., None])[..., None]
     nodes = jnp.stack([x_le + chord * x_rot, jnp.broadcast_to(y[..., None], x_rot.shape),
                        z_le + chord * z_rot], axis=-1)
-    return Mesh(nodes, reference_area(b, cr, ct), mean_aerodynamic_chord(cr, ct), True)
+    fraction = jnp.broadcast_to(span_fractions(n_span, span_spacing, dtype), b.shape + (n_span,))
+    return Mesh(nodes, reference_area(b, cr, ct), mean_aerodynamic_chord(cr, ct), True, fraction)
 
 
 def panel_corners(nodes: jax.Array, mirror: bool = True) -> jax.Array:
@@ -317,7 +349,10 @@ def full_span(half: Mesh) -> Mesh:
         raise ValueError("half: expected a mirrored half-span mesh (mirror=True)")
     image = half.nodes[..., :0:-1, :, :] * jnp.asarray([1.0, -1.0, 1.0], half.nodes.dtype)
     nodes = jnp.concatenate([image, half.nodes], axis=-3)
-    return Mesh(nodes, half.area, half.chord, False)
+    fraction = None
+    if half.collocation is not None:
+        fraction = jnp.concatenate([1.0 - half.collocation[..., ::-1], half.collocation], axis=-1)
+    return Mesh(nodes, half.area, half.chord, False, fraction)
 
 
 # --------------------------------------------------------------------------- host-side checks

@@ -23,7 +23,8 @@ __all__ = ["draw_wing"]
 def draw_wing(result, path: str | Path, *, span: float, root_chord: float, tip_chord: float,
               sweep_deg: float, root=(12.0, 2.0, 0.4), tip=(12.0, 2.0, 0.4),
               dihedral_deg: float = 0.0, twist_deg: float = 0.0, n_chord: int = 20,
-              n_span: int = 10, span_spacing: str = "cosine", title: str | None = None) -> Path:
+              n_span: int = 10, span_spacing: str = "full-cosine",
+              title: str | None = None) -> Path:
     """Write the figure of one configuration's panel solution to ``path`` (PNG); returns it.
 
     ``result`` is the :class:`panel3d.Coefficients` of that one configuration, computed with

@@ -123,7 +123,9 @@ def test_oswald_factor_of_the_rectangular_wing(rectangular):
     cl, cdi = np.asarray(out.CL, np.float64), np.asarray(out.CDi, np.float64)
     e = cl[:, 1] ** 2 / (math.pi * aspect * cdi[:, 1])
     assert 0.90 <= e[2] <= 1.02  # A = 10 (lifting-line theory: 0.92-0.93)
-    assert np.all(e[:3] < 1.0)  # a planar wing cannot beat the elliptic load
+    # a planar wing cannot beat the elliptic load (e < 1); the Trefftz drag of the default 10
+    # strips is about 1 % low (A = 4: e = 1.0001 here, 0.989 with 20 strips)
+    assert np.all(e[:3] < 1.005)
     assert e[0] > e[1] > e[2]  # the rectangular load departs from elliptic with the span
 
 
@@ -151,7 +153,7 @@ def test_span_load_integrates_to_the_lift(rectangular):
     aspect, out = rectangular
     y = np.asarray(out.y, np.float64)[0, 0]
     b = aspect[0]
-    eta = np.sin(0.5 * np.pi * np.arange(11) / 10)  # the half-cosine stations
+    eta = 0.5 * (1.0 - np.cos(np.pi * np.arange(11) / 10))  # the default (full-cosine) stations
     dy = np.diff(0.5 * b * eta)
     assert np.allclose(0.5 * (0.5 * b * eta[1:] + 0.5 * b * eta[:-1]), y, atol=1e-5)
     load = np.asarray(out.span_load, np.float64)[0, 1]
@@ -272,10 +274,9 @@ def test_halving_the_panel_size_at_the_default_mesh(x64):
     fine = panel3d.coefficients(spans, roots, tips, sweeps, root=section, tip=section,
                                 n_chord=40, n_span=20)
     change = np.abs(np.asarray(fine.CL) / np.asarray(default.CL) - 1)
-    assert change[0] < 0.01  # NACA 0012, rectangular (measured 0.5 %)
-    # NACA 2412, tapered (measured 1.4-1.8 %: first order in both directions, see the module doc
-    # and benchmarks/panel3d_convergence.py)
-    assert np.all(change < 0.02)
+    # the item (measured 0.45 / 0.61 / 0.46 / 0.94 %; with constant strengths and
+    # half-cosine strips 0.4-1.8 %: benchmarks/panel3d_convergence.py)
+    assert np.all(change < 0.01)
 
 
 # --------------------------------------------------------------------------- batching

@@ -86,7 +86,7 @@ def test_panels_close_the_body_with_outward_normals(x64):
 def test_symmetric_end_uses_the_other_location(x64):
     # root symmetric (its location 0 is unused), tip cambered: the location stays at the tip's
     m = wingmesh.mesh(np.float64(6.0), 1.0, 1.0, 0.0, root=(12.0, 0.0, 0.0),
-                      tip=(12.0, 4.0, 0.4), n_chord=8, n_span=4)
+                      tip=(12.0, 4.0, 0.4), n_chord=8, n_span=4, span_spacing="cosine")
     assert np.all(np.isfinite(np.asarray(m.nodes)))
     middle = np.asarray(m.nodes)[2][:, [0, 2]]
     eta = math.sin(math.pi / 4)
