@@ -168,9 +168,10 @@ Accuracy and dtypes
 -------------------
 float32 by default, float64 when an input is float64 and ``jax_enable_x64`` is on. ``atan2`` of
 the float32 influence coefficients is the polynomial of :mod:`panel2d`. float32 CL agrees with
-float64 (same inputs) to about 1e-5; the systems' sensitive equations are the trailing-edge
-panels' (see the doublet above). The Trefftz ``e`` of rectangular wings is within 1-2 % of
-lifting-line theory.
+float64 (same inputs) to about 2e-4 on the level-1 grid (3e-5 before the chordwise
+reconstruction, whose moments add round-off); the systems' sensitive equations are the
+trailing-edge panels' (see the doublet above). The Trefftz ``e`` of rectangular wings is within
+a few per cent of lifting-line theory.
 
 Discretisation (``benchmarks/panel3d_convergence.py``): halving every panel of the default mesh
 (20 x 10 to 40 x 20) moves CL by 0.45-0.94 % on the five test wings (NACA 0012 and 2412,
