@@ -40,7 +40,6 @@ and moves CL of swept and tapered wings by 10-20 % at 10 strips.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import os
 import statistics
@@ -62,6 +61,8 @@ import numpy as np  # noqa: E402
 from mgap_jax.envs import panel3d, wingmesh  # noqa: E402
 from qlearning_throughput import machine, write_atomically  # noqa: E402
 
+from mgap_jax import float64  # noqa: E402
+
 RESULTS = Path(__file__).resolve().parent / "results" / "panel3d_convergence.json"
 THROUGHPUT_MESHES = ((20, 10), (30, 15), (40, 20))
 THROUGHPUT_CONFIGS = 64
@@ -78,16 +79,6 @@ WINGS = {
     "NACA 2412, b = 10 m, c 3 -> 1 m, sweep 10 deg (problem default)":
         (10.0, 3.0, 1.0, 10.0, 12.0, 2.0),
 }
-
-
-@contextlib.contextmanager
-def float64():
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
-        yield
-    finally:
-        jax.config.update("jax_enable_x64", previous)
 
 
 def throughput(n_chord: int, n_span: int, repetitions: int = 3) -> dict:

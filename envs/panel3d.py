@@ -296,8 +296,8 @@ def _panels(corners: jax.Array) -> _Panels:
                    _dot(_sub(centre, c[0]), normal))
 
 
-def _expand(panels: _Panels) -> _Panels:
-    """Insert the point axis: panel constants ``(..., N)`` -> ``(..., 1, N)``."""
+def _expand(panels):
+    """Insert the point axis: panel constants ``(..., N)`` -> ``(..., 1, N)`` (any pytree)."""
     return jax.tree_util.tree_map(lambda v: v[..., None, :], panels)
 
 
@@ -499,13 +499,10 @@ def _chordwise(corners: jax.Array, points: jax.Array, fraction: jax.Array,
     zero = jnp.zeros_like(hm)
     inner = jnp.stack([zero, -hp / (hm * (hm + hp)), (hp - hm) / (hm * hp),
                        hm / (hp * (hm + hp)), zero], axis=-1)
-    h1, h2 = h[..., 0], h[..., 0] + h[..., 1]
-    zero = jnp.zeros_like(h1)
-    first = jnp.stack([zero, zero, -(h1 + h2) / (h1 * h2), h2 / (h1 * (h2 - h1)),
-                       -h1 / (h2 * (h2 - h1))], axis=-1)
-    h1, h2 = h[..., -1], h[..., -1] + h[..., -2]
-    last = jnp.stack([h1 / (h2 * (h2 - h1)), -h2 / (h1 * (h2 - h1)), (h1 + h2) / (h1 * h2),
-                      zero, zero], axis=-1)
+    zero = jnp.zeros_like(h[..., 0])
+    first = jnp.stack([zero, zero, *_one_sided(h[..., 0], h[..., 0] + h[..., 1])], axis=-1)
+    w0, w1, w2 = _one_sided(h[..., -1], h[..., -1] + h[..., -2])
+    last = jnp.stack([-w2, -w1, -w0, zero, zero], axis=-1)
     weights = jnp.concatenate([first[..., None, :], inner, last[..., None, :]], axis=-2)
     along = _tangential(front - back, normal)
     span = _tangential(0.5 * (c3 + c4) - 0.5 * (c1 + c2), normal)
@@ -630,8 +627,7 @@ def _pairs(centre: jax.Array, panels: _Panels, mirror: bool, weights: jax.Array 
     right-hand side).
     """
     c, n = centre.shape[0], centre.shape[1]
-    wide, wide_linear = jax.lax.optimization_barrier((_expand(panels), jax.tree_util.tree_map(
-        lambda v: v[..., None, :], linear)))
+    wide, wide_linear = jax.lax.optimization_barrier((_expand(panels), _expand(linear)))
     blocks = -(-n // _ROW_BLOCK)
     pad = blocks * _ROW_BLOCK - n
     padded = jnp.concatenate([centre, jnp.repeat(centre[:, :1], pad, axis=1)], axis=1)
@@ -810,20 +806,22 @@ def _line_derivative(f: jax.Array, back: jax.Array, front: jax.Array, image_star
     return jnp.concatenate([first, inner, g[..., -1:]], axis=-1)
 
 
+def _one_sided(h1: jax.Array, h2: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Weights on ``f_0, f_1, f_2`` of the second-order derivative at point 0 from two points
+    ahead of it, ``h1 < h2`` away (behind it: the negated weights)."""
+    return -(h1 + h2) / (h1 * h2), h2 / (h1 * (h2 - h1)), -h1 / (h2 * (h2 - h1))
+
+
 def _line_derivative_second(f: jax.Array, back: jax.Array, front: jax.Array,
                             image_start: bool) -> jax.Array:
     """:func:`_line_derivative` with second-order one-sided ends (three points)."""
     inner = _line_derivative(f, back, front, image_start)
     h = front[..., :-1] + back[..., 1:]
-    h1, h2 = h[..., -1], h[..., -1] + h[..., -2]
-    last = ((h1 + h2) / (h1 * h2) * f[..., -1] - h2 / (h1 * (h2 - h1)) * f[..., -2]
-            + h1 / (h2 * (h2 - h1)) * f[..., -3])
-    out = inner.at[..., -1].set(last)
+    w0, w1, w2 = _one_sided(h[..., -1], h[..., -1] + h[..., -2])
+    out = inner.at[..., -1].set(-w0 * f[..., -1] - w1 * f[..., -2] - w2 * f[..., -3])
     if not image_start:
-        h1, h2 = h[..., 0], h[..., 0] + h[..., 1]
-        first = (-(h1 + h2) / (h1 * h2) * f[..., 0] + h2 / (h1 * (h2 - h1)) * f[..., 1]
-                 - h1 / (h2 * (h2 - h1)) * f[..., 2])
-        out = out.at[..., 0].set(first)
+        w0, w1, w2 = _one_sided(h[..., 0], h[..., 0] + h[..., 1])
+        out = out.at[..., 0].set(w0 * f[..., 0] + w1 * f[..., 1] + w2 * f[..., 2])
     return out
 
 

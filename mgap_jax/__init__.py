@@ -8,6 +8,7 @@ JAX's CPU backend has not started yet, and it is left alone if ``XLA_FLAGS`` alr
 ``--xla_backend_extra_options`` or if ``MGAP_KEEP_XLA_FLAGS=1`` is set.
 """
 
+import contextlib
 import os
 
 __version__ = "0.1.0"
@@ -23,3 +24,17 @@ def _prefer_small_loop_kernels() -> None:
 
 
 _prefer_small_loop_kernels()
+
+
+@contextlib.contextmanager
+def float64():
+    """64-bit JAX inside the ``with`` block (``jax_enable_x64``), the previous setting restored
+    after it. JAX is imported here, not at the package's import (see the module docstring)."""
+    import jax
+
+    previous = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", previous)

@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+from mgap_jax import float64
+
 
 class _Bar:
     """A tqdm progress bar per level: episodes learned, regions, current success."""
@@ -319,17 +321,11 @@ def _plot(args) -> int:
 def _fit(args) -> int:
     import json
 
-    import jax
-
     from mgap_jax import approximation
 
     x, y = approximation.read_data(args.data)
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)  # the fit is in float64
-    try:
+    with float64():  # the fit is in float64
         result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene)
-    finally:
-        jax.config.update("jax_enable_x64", previous)
     if args.json:
         out = result.as_dict()
         print(json.dumps({k: out[k] for k in ("genome", "family", "size", "fitness",
@@ -349,7 +345,6 @@ def _fit(args) -> int:
 def _airfoil(args) -> int:
     import json
 
-    import jax
     import numpy as np
 
     from mgap_jax.envs import naca, panel2d
@@ -365,16 +360,12 @@ def _airfoil(args) -> int:
         name, _, rest = str(error).partition(": ")
         flag = {"alpha_deg": "alpha", "n_panels": "panels"}.get(name, name)
         raise ValueError(f"--{flag}: {rest}") from None
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)  # one section: float64 costs nothing
-    try:
+    with float64():  # one section: float64 costs nothing
         out = panel2d.coefficients(np.float64(t), np.float64(m), np.float64(p),
                                    np.float64(alpha), n_panels=args.panels,
                                    closed_te=args.closed_te, with_cp=bool(args.plot))
         nodes = np.asarray(naca.coordinates(np.float64(t), np.float64(m), np.float64(p),
                                             n_panels=args.panels, closed_te=args.closed_te))
-    finally:
-        jax.config.update("jax_enable_x64", previous)
     values = {k: float(getattr(out, k)) for k in ("cl", "cd", "cm_le", "cm_c4", "cl_kj")}
     name = naca.designation(t, m, p)
     edge = "closed" if args.closed_te else "open"
@@ -411,7 +402,6 @@ def _naca_digits(text: str, flag: str) -> tuple[float, float, float]:
 def _wing(args) -> int:
     import json
 
-    import jax
     import numpy as np
 
     from mgap_jax.envs import panel3d, wing, wingmesh
@@ -438,16 +428,12 @@ def _wing(args) -> int:
         name, _, rest = str(error).partition(": ")
         flag = flags.get(name, name.replace("_", "-"))
         raise ValueError(f"--{flag}: {rest}") from None
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)  # one wing: float64 costs little
-    try:
+    with float64():  # one wing: float64 costs little
         out = panel3d.coefficients(
             np.float64(args.span), np.float64(args.root_chord), np.float64(args.tip_chord),
             np.float64(args.sweep), root=root, tip=tip, dihedral_deg=np.float64(args.dihedral),
             twist_deg=np.float64(args.twist), alpha_deg=np.float64(args.alpha),
             n_chord=args.n_chord, n_span=args.n_span, with_cp=bool(args.plot))
-    finally:
-        jax.config.update("jax_enable_x64", previous)
     values = {k: float(getattr(out, k)) for k in ("CL", "CDi", "CD_pressure", "CL_CD", "Cm")}
     area = float(wingmesh.reference_area(args.span, args.root_chord, args.tip_chord))
     aspect = float(wingmesh.aspect_ratio(args.span, args.root_chord, args.tip_chord))

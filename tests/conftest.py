@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import os
 
-import jax
 import numpy as np
 import pytest
 
 from mgap_jax import config as config_module
+from mgap_jax import float64
 from mgap_jax.problem import Goal, GridProblem
 
 # The command's persistent compilation cache stays off in tests (cli.main runs in-process here
@@ -45,10 +45,8 @@ def bowl():
 @pytest.fixture
 def x64():
     """64-bit JAX for one test, restored afterwards."""
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", previous)
+    with float64():
+        yield
 
 
 def bowl_config(**sections):

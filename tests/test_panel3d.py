@@ -9,7 +9,6 @@ compile: the default mesh in float32, and small meshes in float64 through ``solv
 
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import math
 from pathlib import Path
@@ -19,6 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from mgap_jax.envs import panel3d, wingmesh
+
+from mgap_jax import float64
 
 SMALL = dict(n_chord=8, n_span=4)
 NACA0006, NACA0012, NACA2412 = (6.0, 0.0, 0.4), (12.0, 0.0, 0.4), (12.0, 2.0, 0.4)
@@ -31,16 +32,6 @@ def _benchmark():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
-
-
-@contextlib.contextmanager
-def _float64():
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
-        yield
-    finally:
-        jax.config.update("jax_enable_x64", previous)
 
 
 def helmbold(aspect: float, half_chord_sweep: float = 0.0) -> float:
@@ -64,7 +55,7 @@ def rectangular():
 @pytest.fixture(scope="module")
 def small_half():
     """Two tapered, swept, twisted wings with dihedral on the small mesh, float64."""
-    with _float64():  # the arrays stay float64 afterwards
+    with float64():  # the arrays stay float64 afterwards
         mesh = wingmesh.mesh(np.array([8.0, 12.0]), np.array([3.0, 2.0]), np.array([1.0, 0.5]),
                              np.array([15.0, 25.0]), dihedral_deg=4.0, twist_deg=-2.0, **SMALL)
         return mesh, panel3d.solve(mesh, 3.0, with_cp=True)
@@ -251,7 +242,7 @@ def test_float32_default_mesh_agrees_with_the_numpy_reference():
 
 def test_lift_converges_with_the_panel_count(small_half, rectangular):
     mesh, coarse = small_half  # 8 x 4 panels, float64
-    with _float64():
+    with float64():
         fine_mesh = wingmesh.mesh(np.array([8.0, 12.0]), np.array([3.0, 2.0]),
                                   np.array([1.0, 0.5]), np.array([15.0, 25.0]),
                                   dihedral_deg=4.0, twist_deg=-2.0, n_chord=16, n_span=8)
