@@ -1,8 +1,11 @@
 """Time of the GA function approximation (mgap_jax.basis + mgap_jax.genetic) against a baseline
-that evaluates every individual with ``numpy.linalg.lstsq``, as MATLAB's ``ga`` does.
+that evaluates every individual the straightforward way in NumPy, as MATLAB's ``ga`` would.
 
 Usage: ``python benchmarks/ga_fit.py [--quick] [--full-baseline]``; writes
 ``benchmarks/results/ga.json`` (atomically) and prints a short table.
+
+Both sides compute the package's default fitness, the leave-one-out (PRESS) error; our side's
+Eq. 4.8 tables (``fitness="mse"``) are timed in the same run beside it (``seconds_mse``).
 
 Cases:
 
@@ -18,9 +21,10 @@ call that includes compilation (reported as ``first_call_seconds``). ``peak_rss_
 process's peak resident memory after our side has run and before the baseline starts.
 
 Baseline, per case: the same GA trajectory (same random numbers) with each individual's
-fitness computed the straightforward way: build its design matrix with NumPy/SciPy and solve
-with ``numpy.linalg.lstsq`` (the interpolation families take the nearest datum at each knot
-and evaluate the interpolant; no least squares). The GA's elites keep their fitness (MATLAB's
+fitness computed the straightforward way: build its design matrix with NumPy/SciPy, take its
+SVD and the leave-one-out residuals from the hat matrix's diagonal (the interpolation families
+take the two nearest data at each knot from a k-d tree and evaluate the interpolant and its
+left-out predictions; no least squares). The GA's elites keep their fitness (MATLAB's
 ``stepGA`` does not re-evaluate them), so a run of ``G`` generations evaluates
 ``40 + 38 G`` individuals per table. By default each distinct (table, genome) is timed as the
 median of 3 evaluations (one when it takes over 0.5 s) and the baseline time is the sum over
@@ -91,21 +95,21 @@ def data_4d(n=1000, seed=1):
 # --------------------------------------------------------------------------- our side
 
 
-def ours(x, ys, max_gene, keys):
-    table = basis.fitness_tables(x, ys, max_gene=max_gene)
+def ours(x, ys, max_gene, keys, fitness=basis.DEFAULT_FITNESS):
+    table = basis.fitness_tables(x, ys, max_gene=max_gene, fitness=fitness)
     result = genetic.run_many(keys, table)
     jax.block_until_ready(result.best_fitness)
     return table, result
 
 
-def time_ours(x, ys, max_gene, keys, repetitions):
+def time_ours(x, ys, max_gene, keys, repetitions, fitness=basis.DEFAULT_FITNESS):
     began = time.perf_counter()
-    table, result = ours(x, ys, max_gene, keys)
+    table, result = ours(x, ys, max_gene, keys, fitness)
     first = time.perf_counter() - began
     seconds = []
     for _ in range(repetitions):
         began = time.perf_counter()
-        ours(x, ys, max_gene, keys)
+        ours(x, ys, max_gene, keys, fitness)
         seconds.append(time.perf_counter() - began)
     return table, result, first, seconds
 
@@ -134,9 +138,14 @@ def trajectories(keys, table):
 
 class NumpyFitness:
     """Straightforward per-individual fitness in NumPy/SciPy (float64), written from Table II
-    and SPEC 4 independently of mgap_jax.basis."""
+    and SPEC 4 independently of mgap_jax.basis: Eq. 4.8 (``"mse"``) or the leave-one-out error
+    (``"press"``: for least squares an SVD of the design, ``e_i / (1 - h_ii)`` with the hat
+    matrix's diagonal from its kept left singular vectors; for interpolation every knot's two
+    nearest points from a k-d tree, the left-out prediction replacing the knots whose nearest
+    point is the one left out)."""
 
-    def __init__(self, x):
+    def __init__(self, x, fitness=basis.DEFAULT_FITNESS):
+        self.fitness = fitness
         self.x = np.asarray(x, np.float64)
         self.n, self.ndim = self.x.shape
         lo, hi = self.x.min(axis=0), self.x.max(axis=0)
@@ -186,7 +195,8 @@ class NumpyFitness:
 
     def _interp(self, family, b, y):
         knots, axis = self._knots(b)
-        _, nearest = cKDTree(self.u).query(knots)
+        _, found = cKDTree(self.u).query(knots, k=2)
+        nearest, second = found[:, 0], found[:, 1]
         values = y[nearest].reshape((b + 2,) * self.ndim)
         eye = np.eye(b + 2)
         cards = []
@@ -198,26 +208,38 @@ class NumpyFitness:
         pred = values
         for a in range(self.ndim):  # contract the leading axis with the axis-a cardinals
             pred = np.einsum("i...,pi->p..." if a == 0 else "pi...,pi->p...", pred, cards[a])
-        return pred
+        if self.fitness == "mse":
+            return pred
+        digits = np.unravel_index(np.arange(len(knots)), (b + 2,) * self.ndim)
+        weight = np.prod([cards[a][nearest, digits[a]] for a in range(self.ndim)], axis=0)
+        left_out = pred.copy()
+        np.add.at(left_out, nearest, weight * (y[second] - y[nearest]))
+        return left_out
 
     def __call__(self, index, y):
         family, b = divmod(int(index), basis.N_SIZES)
         if family in (basis.LINEAR_INTERP, basis.SPLINE_INTERP):
             pred = self._interp(family, b, y)
+            return float(np.mean((y - pred) ** 2))
+        if family == basis.POLYNOMIAL:
+            phi = self._legendre(b)
+        elif family == basis.TRIGONOMETRIC:
+            phi = self._trig(b)
         else:
-            if family == basis.POLYNOMIAL:
-                phi = self._legendre(b)
-            elif family == basis.TRIGONOMETRIC:
-                phi = self._trig(b)
-            else:
-                phi = self._rbf(family, b)
+            phi = self._rbf(family, b)
+        if self.fitness == "mse":
             coef = np.linalg.lstsq(phi, y, rcond=None)[0]
-            pred = phi @ coef
-        return float(np.mean((y - pred) ** 2))
+            return float(np.mean((y - phi @ coef) ** 2))
+        u, s, _ = np.linalg.svd(phi, full_matrices=False)
+        u = u[:, s > np.finfo(np.float64).eps * max(phi.shape) * s[0]]
+        gap = 1.0 - np.sum(u * u, axis=1)
+        if np.any(gap <= np.sqrt(np.finfo(np.float32).eps)):  # an interpolated point
+            return float("inf")
+        return float(np.mean(((y - u @ (u.T @ y)) / gap) ** 2))
 
 
 def time_baseline(x, ys, runs, max_gene, full, repetitions=3):
-    fitness = NumpyFitness(x)
+    fitness = NumpyFitness(x, basis.DEFAULT_FITNESS)
     ys = np.asarray(ys, np.float64)
     total, evaluations, distinct = 0.0, 0, 0
     for y, (evaluated, _) in zip(ys, runs, strict=True):
@@ -247,13 +269,13 @@ def time_baseline(x, ys, runs, max_gene, full, repetitions=3):
 
 def check_baseline(x, ys, result, table):
     """The baseline's fitness of each table's best genome against ours."""
-    fitness = NumpyFitness(x)
+    fitness = NumpyFitness(x, basis.DEFAULT_FITNESS)
     out = []
     for d, index in enumerate(np.asarray(result.best_index)):
         theirs = fitness(int(index), np.asarray(ys[d], np.float64))
         mine = float(table[d, int(index)])
         # float32 against float64: agree to 1e-3 relative, or to float32 round-off of the
-        # values' mean square for fits that interpolate (MSE near zero)
+        # values' mean square for fits near round-off
         scale = float(np.mean(np.asarray(ys[d], np.float64) ** 2))
         agrees = abs(mine - theirs) <= 1e-3 * abs(theirs) + 1e-5 * scale
         out.append(dict(genome=basis.genome_bits(int(index)), ours=mine, numpy=theirs,
@@ -266,6 +288,8 @@ def check_baseline(x, ys, result, table):
 
 def run_case(name, x, ys, max_gene, repetitions, full, seed=0):
     keys = jax.random.split(jax.random.key(seed), TABLES)
+    # Eq. 4.8's tables beside the default's, for the record of what the default costs
+    _, _, _, seconds_mse = time_ours(x, ys, max_gene, keys, repetitions, fitness="mse")
     table, result, first, seconds = time_ours(x, ys, max_gene, keys, repetitions)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     runs = trajectories(keys, table)
@@ -282,7 +306,9 @@ def run_case(name, x, ys, max_gene, repetitions, full, seed=0):
     return dict(
         points=int(x.shape[0]), ndim=int(x.shape[1]), tables=TABLES, max_gene=max_gene,
         dtype=str(table.dtype),
+        fitness=basis.DEFAULT_FITNESS,
         seconds=mine, seconds_all=seconds, first_call_seconds=first,
+        seconds_mse=statistics.median(seconds_mse), seconds_mse_all=seconds_mse,
         baseline_seconds=baseline, ratio=baseline / mine,
         baseline_mode="every evaluation" if full else "per-genome median x evaluations",
         baseline_evaluations=evaluations, baseline_distinct_genomes=distinct or None,

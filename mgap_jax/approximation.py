@@ -1,15 +1,19 @@
 """Function approximation chosen by the GA (Lampton 2009, Ch. IV), for any data set.
 
-:func:`fit` computes the fitness (mean squared error, Eq. 4.8) of every genome of Table II on the
-data in one compiled call (:func:`mgap_jax.basis.fitness_table`), runs the GA of
-:mod:`mgap_jax.genetic` on that table, and fits the winning genome. The result carries the
-genome, its meaning in words, the number of stored parameters and the GA's per-generation history
-(best and mean fitness, average distance between individuals), as Fig. 7-12 of the dissertation
-show it.
+:func:`fit` computes the fitness of every genome of Table II on the data in one compiled call
+(:func:`mgap_jax.basis.fitness_table`), runs the GA of :mod:`mgap_jax.genetic` on that table,
+and fits the winning genome. By default the fitness is the leave-one-out (PRESS) error, so a
+fit is judged on points it was not fitted to and an interpolant cannot win by being exact on
+its data, and the smallest genome within 5 % of the best wins (``parsimony``, Ch. XII items
+5-6); ``fitness="mse"`` is the dissertation's Eq. 4.8 (the Ch. IV illustrations). The result
+carries the genome, its meaning in words, the error on the data and left out, the number of
+stored numbers and the GA's per-generation history (best and mean fitness, average distance
+between individuals), as Fig. 7-12 of the dissertation show it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +21,8 @@ import jax
 import numpy as np
 
 from mgap_jax import basis, genetic
+
+DEFAULT_PARSIMONY = 0.05
 
 
 @dataclass(frozen=True)
@@ -28,11 +34,15 @@ class Approximation:
       genome: the bit string (``"0000010"``: polynomial of degree 2).
       family: the basis family in words.
       size: the second gene ``b`` (degree, order, or knots/centres per axis minus 2).
-      fitness: the mean squared error of the fit on the data.
-      parameters: the numbers the approximation stores.
+      fitness: the chosen genome's fitness (``fitness_kind``) before the parsimony tie-break.
+      parameters: the numbers the approximation stores (:func:`mgap_jax.basis.n_parameters`).
       generations: generations the GA ran after the initial population.
       best_history, mean_history, distance_history: per generation (index 0: the initial
-        population).
+        population), of the table the GA minimised.
+      fitness_kind: ``"press"`` or ``"mse"``.
+      training_mse: mean squared error on the fitted points.
+      held_out_mse: leave-one-out mean squared error (``inf`` for a fit that interpolates a
+        point, which predicts nothing it was not given).
     """
 
     fit: basis.Fit
@@ -45,6 +55,9 @@ class Approximation:
     best_history: np.ndarray
     mean_history: np.ndarray
     distance_history: np.ndarray
+    fitness_kind: str = basis.DEFAULT_FITNESS
+    training_mse: float = math.nan
+    held_out_mse: float = math.nan
 
     def predict(self, points) -> np.ndarray:
         return np.asarray(self.fit.predict(points))
@@ -53,11 +66,17 @@ class Approximation:
         return self.fit.describe()
 
     def as_dict(self) -> dict:
+        def finite(value: float):
+            return value if math.isfinite(value) else None
+
         return {
             "genome": self.genome,
             "family": self.family,
             "size": self.size,
-            "fitness": self.fitness,
+            "fitness": finite(self.fitness),
+            "fitness_kind": self.fitness_kind,
+            "training_mse": finite(self.training_mse),
+            "held_out_mse": finite(self.held_out_mse),
             "parameters": self.parameters,
             "description": self.describe(),
             "generations": self.generations,
@@ -66,6 +85,7 @@ class Approximation:
 
 def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | None = None,
         allow_underdetermined: bool = True, size_penalty: float = 0.0,
+        fitness: str = basis.DEFAULT_FITNESS, parsimony: float = DEFAULT_PARSIMONY,
         config: genetic.GAConfig = genetic.DEFAULT_CONFIG) -> Approximation:
     """Choose and fit the approximation of ``y`` over the points ``x`` with the GA.
 
@@ -75,7 +95,10 @@ def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | N
       key: PRNG key of the GA (``jax.random.key(seed)`` when omitted).
       max_gene, max_basis: caps; genomes past them get infinite fitness and are never chosen.
       allow_underdetermined: allow fits with more unknowns than points (minimum norm).
-      size_penalty: added to the fitness per stored parameter (the dissertation's Rec. 5).
+      size_penalty: added to the fitness per stored number (the dissertation's Rec. 5).
+      fitness: ``"press"`` (leave-one-out error, default) or ``"mse"`` (Eq. 4.8).
+      parsimony: the smallest genome within ``1 + parsimony`` times the best fitness wins
+        (0: the best alone).
       config: the GA settings (Table I by default).
 
     Returns:
@@ -84,25 +107,34 @@ def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | N
     x = np.asarray(x)
     if x.ndim == 1:
         x = x[:, None]
+    if fitness == "policy":
+        raise ValueError('fitness: "policy" scores the action tables of a controller; a data '
+                         'set is fitted with "press" or "mse"')
+    basis.check_fitness_options(fitness, size_penalty, parsimony)
     key = jax.random.key(seed) if key is None else key
-    table = basis.fitness_table(
-        x, y, max_gene=max_gene, max_basis=max_basis,
-        allow_underdetermined=allow_underdetermined, size_penalty=size_penalty,
-    )
+    options = dict(max_gene=max_gene, max_basis=max_basis,
+                   allow_underdetermined=allow_underdetermined)
+    raw = np.asarray(basis.fitness_table(x, y, fitness=fitness, **options), np.float64)
+    table = basis.penalise(raw, x.shape[1], size_penalty=size_penalty, parsimony=parsimony)
     result = genetic.run(key, table, config)
     index = int(result.best_index)
     chosen = basis.fit(x, y, index)
+    held_out = raw if fitness == "press" else np.asarray(
+        basis.fitness_table(x, y, fitness="press", **options), np.float64)
     return Approximation(
         fit=chosen,
         genome=basis.genome_bits(index),
         family=basis.FAMILY_NAMES[index // basis.N_SIZES],
         size=index % basis.N_SIZES,
-        fitness=float(result.best_fitness),
+        fitness=float(raw[index]),
         parameters=int(basis.n_parameters(index, x.shape[1])),
         generations=int(result.generations),
         best_history=np.asarray(result.best_history),
         mean_history=np.asarray(result.mean_history),
         distance_history=np.asarray(result.distance_history),
+        fitness_kind=fitness,
+        training_mse=float(chosen.mse),
+        held_out_mse=float(held_out[index]),
     )
 
 
@@ -177,15 +209,18 @@ def draw(approximation: Approximation, x, y, path: str | Path, title: str = "") 
     history_axes.semilogy(generations, approximation.best_history, label="best fitness")
     history_axes.semilogy(generations, approximation.mean_history, label="mean fitness")
     history_axes.set_xlabel("generation")
-    history_axes.set_ylabel("fitness (MSE)")
+    history_axes.set_ylabel("fitness (leave-one-out MSE)" if approximation.fitness_kind == "press"
+                            else "fitness (MSE)")
     distance_axes = history_axes.twinx()
     distance_axes.plot(generations, approximation.distance_history, "k:", label="average distance")
     distance_axes.set_ylabel("average distance between individuals (bits)")
     lines = history_axes.get_lines() + distance_axes.get_lines()
     history_axes.legend(lines, [line.get_label() for line in lines], fontsize=8)
     history_axes.set_title(
-        f"GA: best fitness {approximation.fitness:.3g} after {approximation.generations} "
-        "generations", fontsize=9,
+        f"GA: fitness {approximation.fitness:.3g} ({approximation.fitness_kind}) after "
+        f"{approximation.generations} generations; error on the data "
+        f"{approximation.training_mse:.3g}, left out {approximation.held_out_mse:.3g}",
+        fontsize=9,
     )
     if title:
         figure.suptitle(title)

@@ -41,12 +41,19 @@ Conventions
 * Least squares: an SVD of the design matrix with numpy's default cut-off
   (``eps * max(n, m) * s_max``), which gives the minimum-norm solution when there are more
   unknowns than points (the dissertation fitted 289 RBF centres to 187 points).
-* Fitness: mean squared error of the fit on the data (Eq. 4.8), plus
-  ``size_penalty * n_parameters`` when a penalty is asked for.
-* ``n_parameters``: polynomial and trigonometric fits store their coefficients
-  (``n_basis``); grid families store the centres (or knots) coordinates and the weights (or knot
-  values), ``n_basis * (N + 1)`` - the dissertation's "centres + weights", which it compares
-  with the number of state-action pairs. The ``2N`` bounding-box numbers are not counted.
+* Fitness: by default (``"press"``) the leave-one-out mean squared error: for least squares
+  ``mean((e_i / (1 - h_ii))^2)`` from the residuals and the hat matrix's diagonal of the same
+  factorisation (PRESS, Allen 1974), ``+inf`` where a point's leverage reaches 1 (an
+  interpolant predicts nothing it was not given); for the interpolation families the exact
+  leave-one-out error (a left-out point's knots take their next nearest point). ``"mse"`` is
+  the dissertation's Eq. 4.8 on the fitted points. :func:`penalise` adds
+  ``size_penalty * n_parameters`` and ``parsimony`` (the smallest genome within a tolerance of
+  the best) when asked for.
+* ``n_parameters``: the numbers a fit stores and its evaluation reads: the coefficients,
+  weights or knot values (``n_basis``) and the bounding box (``2N``); the knots and centres
+  are the uniform grid over the box, so their coordinates follow from it. The dissertation
+  counted every distinct centre location once beside the weights (Ch. VIII.4.c); a location
+  stored as its coordinates would be ``N`` numbers, which the grid makes unnecessary.
 """
 
 from __future__ import annotations
@@ -65,6 +72,8 @@ N_SIZES = 16
 N_GENOMES = N_FAMILIES * N_SIZES
 SIGMA = 0.5
 MIN_POINTS = 2
+FITNESS_KINDS = ("press", "mse", "policy")
+DEFAULT_FITNESS = "press"
 
 POLYNOMIAL, TRIGONOMETRIC, LINEAR_INTERP, SPLINE_INTERP = 0, 1, 2, 3
 LINEAR_RBF, CUBIC_RBF, GAUSSIAN_RBF, MULTIQUADRIC_RBF = 4, 5, 6, 7
@@ -126,11 +135,11 @@ def n_basis(index, ndim: int) -> int:
 
 
 def n_parameters(index, ndim: int) -> int:
-    """Stored numbers of a fit: coefficients (polynomial, trigonometric) or, for the grid
-    families, knot/centre coordinates plus values/weights, ``n_basis * (ndim + 1)``."""
-    family, _ = _check_index(index)
-    m = n_basis(index, ndim)
-    return m if family in (POLYNOMIAL, TRIGONOMETRIC) else m * (int(ndim) + 1)
+    """Stored numbers of a fit, what :class:`Fit` holds: its coefficients, weights or knot
+    values (``n_basis``) and its bounding box (``2 ndim``), from which the uniform grid of
+    knots or centres follows."""
+    _check_index(index)
+    return n_basis(index, ndim) + 2 * int(ndim)
 
 
 def describe(index, ndim: int | None = None) -> str:
@@ -308,8 +317,10 @@ def _tensor_eval(values, cards):
     return out
 
 
-def _nearest_knots(u, b, kpad: int):
-    """Index of the data point nearest (in u) to each of the kpad^N padded grid knots."""
+def _nearest_knots(u, b, kpad: int, second: bool = False):
+    """Index of the data point nearest (in u) to each of the kpad^N padded grid knots; with
+    ``second``, also the index of the next nearest (the knot's value when the nearest point is
+    left out, for the leave-one-out error)."""
     n, ndim = u.shape
     n_knots = kpad**ndim
     block = max(1, min(n_knots, _NEAREST_BLOCK // max(n, 1)))
@@ -319,6 +330,12 @@ def _nearest_knots(u, b, kpad: int):
 
     rows = jnp.arange(n, dtype=jnp.int32)[:, None]
 
+    def first_of_minimum(d2):
+        # first index of the minimum; two plain reductions over the leading axis are several
+        # times faster on CPU than one argmin
+        closest = jnp.min(d2, axis=0)
+        return jnp.min(jnp.where(d2 == closest[None, :], rows, n), axis=0)
+
     def one(start):
         j = start + jnp.arange(block, dtype=jnp.int32)
         d2 = jnp.zeros((n, block), u.dtype)
@@ -326,22 +343,88 @@ def _nearest_knots(u, b, kpad: int):
             digit = (j // kpad**a) % kpad
             diff = u[:, a, None] - (digit.astype(u.dtype) / bf)[None, :]
             d2 = d2 + diff * diff
-        # first index of the minimum; two plain reductions over the leading axis are several
-        # times faster on CPU than one argmin
-        closest = jnp.min(d2, axis=0)
-        return jnp.min(jnp.where(d2 == closest[None, :], rows, n), axis=0)
+        nearest = first_of_minimum(d2)
+        if not second:
+            return nearest
+        runner_up = first_of_minimum(jnp.where(rows == nearest[None, :], jnp.inf, d2))
+        return jnp.stack([nearest, runner_up])
 
     starts = jnp.arange(n_blocks, dtype=jnp.int32) * block
-    return jax.lax.map(one, starts).reshape(-1)[:n_knots]
+    found = jax.lax.map(one, starts)
+    if not second:
+        return found.reshape(-1)[:n_knots]
+    found = jnp.moveaxis(found, 1, 0).reshape(2, -1)[:, :n_knots]
+    return found[0], found[1]
 
 
-def _interp_predict(values, u, b, kpad: int, spline: bool):
-    cards = [_cardinal(u[:, a], b, kpad, spline) for a in range(u.shape[1])]
+def _interp_predict(values, u, b, kpad: int, spline: bool, cards=None):
+    if cards is None:
+        cards = [_cardinal(u[:, a], b, kpad, spline) for a in range(u.shape[1])]
     ndim = u.shape[1]
     shape = (values.shape[0],) + (kpad,) * ndim
     # flat knot index has axis 0 fastest: reverse the axes of the C-order reshape
     grid = jnp.transpose(values.reshape(shape), (0,) + tuple(range(ndim, 0, -1)))
     return _tensor_eval(grid, cards)
+
+
+def _interp_errors(ys, u, b, kpad: int, spline: bool, score):
+    """The score of the interpolation genome on the data ``ys`` (D, n) (:func:`_score`, or the
+    mean squared error on the points when ``score`` is None).
+
+    Leaving point ``i`` out changes only the knots whose nearest point it was: they take their
+    next nearest point's value. The prediction is linear in the knot values, so the left-out
+    prediction at ``i`` is the full one plus, over those knots ``k``, the knot's cardinal
+    function at ``x_i`` times the change of its value: exact, at the cost of a second nearest
+    search and one scatter."""
+    cards = [_cardinal(u[:, a], b, kpad, spline) for a in range(u.shape[1])]
+    if score is None:
+        pred = _interp_predict(ys[:, _nearest_knots(u, b, kpad)], u, b, kpad, spline, cards)
+        return jnp.mean((ys - pred) ** 2, axis=1)
+    nearest, runner_up = _nearest_knots(u, b, kpad, second=True)
+    pred = _interp_predict(ys[:, nearest], u, b, kpad, spline, cards)
+    knots = jnp.arange(nearest.shape[0], dtype=jnp.int32)
+    weight = jnp.ones(nearest.shape, u.dtype)
+    for a, card in enumerate(cards):
+        weight = weight * card[nearest, (knots // kpad**a) % kpad]
+    change = weight[None, :] * (ys[:, runner_up] - ys[:, nearest])
+    left_out = pred + jnp.zeros_like(ys).at[:, nearest].add(change)
+    return score(ys, pred, left_out, jnp.asarray(True))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Score:
+    """How a genome's fitted and left-out values become its fitness (hashable: a static
+    argument of the compiled tables).
+
+    ``"press"``: the leave-one-out mean squared error of every data set, (D,). ``"policy"``:
+    the data sets are ``n_actions`` action tables per run (run-major), and the fitness of a run
+    is ``1 - (a_fit + a_out) / 2``, with ``a_fit`` the fraction of the judged points where the
+    greedy action of the fitted values equals the table's, ``a_out`` the same for the
+    left-out values, (D / n_actions,). A point is judged where ``weights`` is non-zero and the
+    table has one best action (an exact tie has no greedy action to keep). ``valid`` false
+    (a point of leverage 1, predicted by nothing but itself) gives +inf."""
+
+    kind: str
+    n_actions: int = 1
+
+    def __call__(self, ys, fitted, left_out, valid, weights=None, xp=jnp):
+        if self.kind == "press":
+            return xp.where(valid, xp.mean((ys - left_out) ** 2, axis=1), xp.inf)
+        shape = (-1, self.n_actions, ys.shape[1])
+        table = ys.reshape(shape)
+        target = xp.argmax(table, axis=1)
+        ordered = xp.sort(table, axis=1)
+        judged = ordered[:, -1] > ordered[:, -2] if self.n_actions > 1 else xp.ones_like(
+            ordered[:, 0], dtype=bool)
+        if weights is not None:
+            judged = judged & (weights[None, :] > 0)
+        count = xp.maximum(xp.sum(judged, axis=1), 1)
+
+        def agreement(values):
+            same = xp.argmax(values.reshape(shape), axis=1) == target
+            return xp.sum(same & judged, axis=1) / count
+
+        return xp.where(valid, 1.0 - 0.5 * (agreement(fitted) + agreement(left_out)), xp.inf)
 
 
 def _svd_project(phi, ys, m_true):
@@ -396,6 +479,74 @@ def _lsq_mse(phi, ys, m_true):
     c = u.T @ r12  # (m, D)
     dropped = jnp.sum(jnp.where((s > tol)[:, None], 0.0, c * c), axis=0)
     return (jnp.sum(r22 * r22, axis=0) + dropped) / n
+
+
+def _leverage_gap(dtype) -> float:
+    """Below this ``1 - h_ii`` a point is taken as interpolated: its left-out residual
+    ``e_i / (1 - h_ii)`` is round-off over round-off."""
+    return float(np.sqrt(np.finfo(dtype).eps))
+
+
+def _left_out(basis_, ys):
+    """Fitted and leave-one-out values of the projection of ``ys`` (D, n) onto the columns of
+    ``basis_`` (n, k), orthonormal or zero: ``y_i - e_i / (1 - h_ii)`` with the residual ``e``
+    and the hat matrix's diagonal ``h_ii = |row i of basis_|^2`` (PRESS, Allen 1974), and
+    whether every point's leverage stays below 1 (else the fit interpolates a point, and left
+    out nothing predicts it)."""
+    h = jnp.sum(basis_ * basis_, axis=1)
+    fitted = (basis_ @ (basis_.T @ ys.T)).T
+    gap = 1.0 - h
+    valid = jnp.all(gap > _leverage_gap(basis_.dtype))
+    safe = jnp.where(gap > 0, gap, 1.0)
+    return fitted, ys - (ys - fitted) / safe[None, :], valid
+
+
+def _lsq_press(phi, ys, m_true, score):
+    """``score`` (:class:`_Score`) of the fit on the kept column space of ``phi`` (n, m)
+    (numpy's cut-off, as in :func:`_lsq_mse`); a design of rank ``n`` interpolates every point
+    and gets ``+inf``."""
+    n, m = phi.shape
+    eps = jnp.finfo(phi.dtype).eps
+    if n < m:
+        r = jnp.linalg.qr(phi.T, mode="r")
+        u, s, _ = jnp.linalg.svd(r.T)
+    else:
+        q, r = jnp.linalg.qr(phi)
+        ur, s, _ = jnp.linalg.svd(r)
+        u = q @ ur
+    keep = s > eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
+    return score(ys, *_left_out(u * keep[None, :], ys))
+
+
+def _nested_lsq_press(phi, ys, widths, score):
+    """:func:`_lsq_press` on the leading ``m`` columns of ``phi`` (n, M) for every ``m`` in
+    ``widths`` (each <= n), from one QR of ``phi``: the first ``m`` columns of ``Q`` span the
+    first ``m`` of ``phi`` when its ``m x m`` block of ``R`` keeps every singular value (the
+    usual case, read without forming more); otherwise the kept singular vectors of the block
+    rotate them. Returns (len(widths), ...) scores."""
+    n, full = phi.shape
+    q, r = jnp.linalg.qr(phi)
+    eps = jnp.finfo(phi.dtype).eps
+    sizes = dict(enumerate(widths))
+    out = []
+    for group in _groups(list(sizes), sizes, n, cheap=False, ratio=4.0):
+        top = sizes[group[-1]]
+        cols = jnp.arange(top)
+
+        def one(m, top=top, cols=cols):
+            inside = cols < m
+            block = jnp.where(inside[:, None] & inside[None, :], r[:top, :top], 0.0)
+            u, s, _ = jnp.linalg.svd(block)
+            keep = (s > eps * jnp.maximum(n, m).astype(phi.dtype) * s[0]) & (cols < m)
+            basis_ = jax.lax.cond(
+                jnp.sum(keep) == m,
+                lambda: q[:, :top] * inside[None, :],
+                lambda: (q[:, :top] @ u) * keep[None, :],
+            )
+            return score(ys, *_left_out(basis_, ys))
+
+        out.append(jax.lax.map(one, jnp.asarray([sizes[i] for i in group], jnp.int32)))
+    return jnp.concatenate(out, axis=0)
 
 
 def _nested_lsq_mse(phi, ys, widths):
@@ -534,17 +685,22 @@ def feasible_mask(
     )
 
 
-@functools.partial(jax.jit,
-                   static_argnames=("max_gene", "max_basis", "allow_underdetermined", "families"))
-def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined,
-                 families=tuple(range(N_FAMILIES))):
+@functools.partial(jax.jit, static_argnames=("max_gene", "max_basis", "allow_underdetermined",
+                                             "families", "fitness", "n_actions"))
+def _tables_impl(x, ys, weights=None, *, max_gene, max_basis, allow_underdetermined,
+                 families=tuple(range(N_FAMILIES)), fitness="mse", n_actions=1):
+    """The raw fitness table: (D, 128), or (D / n_actions, 128) for ``"policy"``."""
     n, ndim = x.shape
-    n_sets = ys.shape[0]
+    score = None if fitness == "mse" else _Score(fitness, n_actions)
+    if score is not None and weights is not None:
+        score = functools.partial(score, weights=weights)
+    n_sets = ys.shape[0] // n_actions if fitness == "policy" else ys.shape[0]
     box = _box_of(x)
     t = box.t(x)
     u = box.u(x)
     scale = box.rbf_scale()
     out = jnp.full((n_sets, N_GENOMES), jnp.inf, x.dtype)
+    lsq_errors = _lsq_mse if score is None else functools.partial(_lsq_press, score=score)
 
     for family in families:
         bs = [
@@ -566,7 +722,11 @@ def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined,
             nested = [b for b in bs if widths[b] <= n]
             if nested:
                 width = widths[max(nested)]
-                mse = _nested_lsq_mse(family_cols[:, :width], ys, [widths[b] for b in nested])
+                sizes = [widths[b] for b in nested]
+                if score is None:
+                    mse = _nested_lsq_mse(family_cols[:, :width], ys, sizes)
+                else:
+                    mse = _nested_lsq_press(family_cols[:, :width], ys, sizes, score)
                 b_arr = jnp.asarray(nested, jnp.int32)
                 out = out.at[:, family * N_SIZES + b_arr].set(mse.T)
             bs = [b for b in bs if widths[b] > n]  # the underdetermined ones, if any
@@ -583,24 +743,21 @@ def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined,
                 def body(args, full=full, tags=tags):
                     b, m = args
                     phi = jnp.where(tags[None, :] <= b, full, 0.0)
-                    return _lsq_mse(phi, ys, m)
+                    return lsq_errors(phi, ys, m)
 
             elif family in _RBF_FAMILIES:
 
                 def body(args, family=family, width=width):
                     b, m = args
                     phi = _rbf_columns(family, u, scale, b, width)
-                    return _lsq_mse(phi, ys, m)
+                    return lsq_errors(phi, ys, m)
 
             else:
                 kpad = top + 2
 
                 def body(args, kpad=kpad, spline=family == SPLINE_INTERP):
                     b, _ = args
-                    nearest = _nearest_knots(u, b, kpad)
-                    pred = _interp_predict(ys[:, nearest], u, b, kpad, spline)
-                    resid = ys - pred
-                    return jnp.mean(resid * resid, axis=1)
+                    return _interp_errors(ys, u, b, kpad, spline, score)
 
             mse = jax.lax.map(body, (b_arr, m_arr))  # (G, D)
             out = out.at[:, family * N_SIZES + b_arr].set(mse.T)
@@ -608,23 +765,74 @@ def _tables_impl(x, ys, *, max_gene, max_basis, allow_underdetermined,
 
 
 def fitness_tables(
-    x, ys, *, max_gene=15, max_basis=None, allow_underdetermined=True, size_penalty=0.0
+    x, ys, *, max_gene=15, max_basis=None, allow_underdetermined=True, size_penalty=0.0,
+    fitness: str = DEFAULT_FITNESS, parsimony: float = 0.0, n_actions: int = 1, weights=None,
 ) -> jax.Array:
     """Fitness of every genome on several data sets ``ys`` (D, n) on the same points x (n, N):
     (D, 128), one compiled call. Genomes past ``max_gene`` or ``max_basis`` (and, with
     ``allow_underdetermined=False``, least-squares genomes with more unknowns than points) get
-    +inf and are never built."""
+    +inf and are never built.
+
+    ``fitness``: ``"press"`` (default), the leave-one-out mean squared error, so that a fit is
+    judged on points it was not fitted to and an interpolant (leverage 1) gets +inf; ``"mse"``,
+    the dissertation's Eq. 4.8 on the fitted points. ``size_penalty`` and ``parsimony``: see
+    :func:`penalise`. ``"policy"`` reads the rows of ``ys`` as ``n_actions`` action tables per
+    run and scores each run by the greedy actions the fits keep (:class:`_Score`), at the
+    points where ``weights`` (n,) is non-zero: (D / n_actions, 128)."""
+    check_fitness_options(fitness, size_penalty, parsimony, n_actions=n_actions)
     x, ys = _prepare(x, ys, multi=True)
+    if ys.shape[0] % n_actions:
+        raise ValueError(f"ys: {ys.shape[0]} data sets are not whole runs of {n_actions} "
+                         "action tables")
+    weights = None if weights is None else jnp.asarray(weights, x.dtype)
     max_gene = int(max_gene)
     max_basis = None if max_basis is None else int(max_basis)
     table = _tables_impl(
         x,
         ys,
+        weights,
         max_gene=max_gene,
         max_basis=max_basis,
         allow_underdetermined=bool(allow_underdetermined),
+        fitness=fitness,
+        n_actions=int(n_actions) if fitness == "policy" else 1,
     )
-    return _penalised(table, size_penalty, x.shape[1])
+    return penalise(table, x.shape[1], size_penalty=size_penalty, parsimony=parsimony)
+
+
+def check_fitness_options(fitness: str, size_penalty: float = 0.0, parsimony: float = 0.0,
+                          section: str = "", n_actions: int = 2) -> None:
+    """Raise ``ValueError`` naming the option when one is out of its range."""
+    if fitness not in FITNESS_KINDS:
+        raise ValueError(f"{section}fitness: expected one of {', '.join(map(repr, FITNESS_KINDS))}"
+                         f", got {fitness!r}")
+    if fitness == "policy" and not (isinstance(n_actions, int) and n_actions >= 2):
+        raise ValueError(f'{section}fitness: "policy" needs the action tables of a run '
+                         f"(n_actions >= 2), got n_actions={n_actions!r}")
+    for name, value in (("size_penalty", size_penalty), ("parsimony", parsimony)):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{section}{name}: expected a finite number >= 0, got {value!r}")
+
+
+def penalise(table, ndim: int, *, size_penalty: float = 0.0, parsimony: float = 0.0):
+    """The table the GA minimises, from raw fitnesses ``table`` (..., 128).
+
+    ``size_penalty`` adds that much per stored number (:func:`n_parameters`). ``parsimony``
+    (Ch. XII, items 5-6: prefer the lower order that is as good or only marginally worse) makes
+    every genome within ``(1 + parsimony)`` of the row's best fitness as good as the best, less
+    a tie-break of at most 1e-3 of it that favours fewer stored numbers: the GA's optimum is then
+    the smallest genome within the tolerance. Genomes outside it keep their order."""
+    table = jnp.asarray(table)
+    params = jnp.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], table.dtype)
+    if size_penalty:
+        table = table + float(size_penalty) * params
+    if parsimony:
+        best = jnp.min(table, axis=-1, keepdims=True)
+        floor = best * (1.0 + float(parsimony))
+        scale = jnp.maximum(floor, jnp.asarray(1e-30, table.dtype))
+        tied = floor + scale * 1e-3 * params / jnp.max(params)
+        table = jnp.where(jnp.isfinite(table) & (table <= floor), tied, table)
+    return table
 
 
 @functools.partial(jax.jit, static_argnames=("family", "width"))
@@ -635,13 +843,6 @@ def _rbf_design(u, scale, b, *, family: int, width: int):
 @functools.partial(jax.jit, static_argnums=0)
 def _design_of(index: int, lo, hi, x):
     return _design(index, _Box(lo, hi), x)
-
-
-def _penalised(table, size_penalty: float, ndim: int):
-    if not size_penalty:
-        return table
-    params = jnp.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], table.dtype)
-    return table + float(size_penalty) * params
 
 
 class FitnessPlan:
@@ -668,7 +869,12 @@ class FitnessPlan:
     """
 
     def __init__(self, x, *, max_gene=15, max_basis=None, allow_underdetermined=True,
-                 size_penalty=0.0, max_bytes: float = 1 << 30):
+                 size_penalty=0.0, fitness: str = DEFAULT_FITNESS, parsimony: float = 0.0,
+                 n_actions: int = 1, max_bytes: float = 1 << 30):
+        check_fitness_options(fitness, size_penalty, parsimony, n_actions=n_actions)
+        self.fitness = fitness
+        self.parsimony = float(parsimony)
+        self.n_actions = int(n_actions)
         x_np = np.asarray(x)
         n_points = x_np.shape[0] if x_np.ndim in (1, 2) else 0
         self.x, _ = _prepare(x, np.zeros((1, n_points)), multi=True)
@@ -790,13 +996,27 @@ class FitnessPlan:
         self._w, self._w_segment, self._w_index = stack(self._complement)
         self._span, self._complement = [], []
 
-    def tables(self, ys) -> jax.Array:
-        """Fitness of every genome on the data sets ``ys`` (D, n): (D, 128), as
-        :func:`fitness_tables` on the plan's points."""
+    def tables(self, ys, weights=None) -> jax.Array:
+        """Fitness of every genome on the data sets ``ys`` (D, n): (D, 128) ((D / n_actions,
+        128) for ``"policy"``), as :func:`fitness_tables` on the plan's points."""
         _, ys_j = _prepare(self.x, ys, multi=True)
-        table = np.array(_tables_impl(self.x, ys_j, **self.options,
-                                      families=_INTERP_FAMILIES), np.float64)
+        weights_j = None if weights is None else jnp.asarray(weights, self.x.dtype)
+        interp = np.array(_tables_impl(self.x, ys_j, weights_j, **self.options,
+                                       fitness=self.fitness, n_actions=self.n_actions,
+                                       families=_INTERP_FAMILIES), np.float64)
         y = np.asarray(ys, np.float64)
+        if self.fitness == "mse":
+            table = self._mse(y, interp)
+        else:
+            table = self._left_out_scores(y, interp, weights)
+        out = jnp.asarray(table, self.x.dtype)
+        return penalise(out, self.ndim, size_penalty=self.size_penalty,
+                        parsimony=self.parsimony)
+
+    def _lsq_indices(self) -> list[int]:
+        return [family * N_SIZES + b for family in _LSQ_FAMILIES for b in self._feasible(family)]
+
+    def _mse(self, y: np.ndarray, table: np.ndarray) -> np.ndarray:
         total = np.sum(y * y, axis=1)  # (D,)
 
         def segment_sums(cols, segment, count):
@@ -817,17 +1037,49 @@ class FitnessPlan:
             table[:, self._w_index] = segment_sums(self._w, self._w_segment,
                                                    len(self._w_index))
         table[:, self._exact] = 0.0
-        lsq = np.zeros(N_GENOMES, bool)
-        for family in _LSQ_FAMILIES:
-            lsq[[family * N_SIZES + b for b in self._feasible(family)]] = True
+        lsq = self._lsq_indices()
         table[:, lsq] = np.maximum(table[:, lsq], 0.0) / self.n
-        out = jnp.asarray(table, self.x.dtype)
-        return _penalised(out, self.size_penalty, self.ndim)
+        return table
+
+    def _left_out_scores(self, y: np.ndarray, table: np.ndarray, weights) -> np.ndarray:
+        """The least-squares genomes' columns of ``table`` from their fitted and leave-one-out
+        values (:func:`_left_out`) on the kept bases: ``y - U U^T y`` and ``1 - h`` from the
+        rows of ``U``; for a wide design, the residual ``W W^T y`` and ``1 - h = |row of W|^2``
+        with ``W`` its dropped singular vectors. One matrix product per genome."""
+        gap_min = _leverage_gap(self.x.dtype)
+        score = _Score(self.fitness, self.n_actions)
+        weights = None if weights is None else np.asarray(weights, np.float64)
+
+        def put(index, fitted, gap):
+            valid = bool(np.all(gap > gap_min))
+            left_out = y - (y - fitted) / np.where(gap > 0, gap, 1.0)[None, :]
+            table[:, index] = score(y, fitted, left_out, valid, weights, xp=np)
+
+        for q, prefixes in self._prefix:
+            c = y @ q
+            leverage = np.cumsum(q * q, axis=1)
+            for index, m in prefixes:
+                put(index, c[:, :m] @ q[:, :m].T, 1.0 - leverage[:, m - 1])
+        for cols, segment, indices, spans in ((self._u, self._u_segment, self._u_index, True),
+                                              (self._w, self._w_segment, self._w_index, False)):
+            if not indices:
+                continue
+            c = y @ cols
+            for g, index in enumerate(indices):
+                part = segment == g
+                projected = c[:, part] @ cols[:, part].T
+                squares = np.sum(cols[:, part] ** 2, axis=1)
+                if spans:
+                    put(index, projected, 1.0 - squares)
+                else:  # the projection onto the dropped vectors is the residual
+                    put(index, y - projected, squares)
+        table[:, self._exact] = np.inf
+        return table
 
 
 def fitness_table(x, y, **options) -> jax.Array:
-    """Fitness (mean squared error, Eq. 4.8) of all 128 genomes on one data set: (128,).
-    Options as for :func:`fitness_tables`."""
+    """Fitness of all 128 genomes on one data set: (128,). Options as for
+    :func:`fitness_tables` (by default the leave-one-out error, ``fitness="mse"`` for Eq. 4.8)."""
     y_np = np.asarray(y)
     if y_np.ndim != 1:
         raise ValueError(f"y must have shape (n,), got shape {y_np.shape}")

@@ -325,15 +325,19 @@ def _fit(args) -> int:
 
     x, y = approximation.read_data(args.data)
     with float64():  # the fit is in float64
-        result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene)
+        result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene,
+                                   fitness=args.fitness, parsimony=args.parsimony,
+                                   size_penalty=args.size_penalty)
     if args.json:
         out = result.as_dict()
-        print(json.dumps({k: out[k] for k in ("genome", "family", "size", "fitness",
-                                              "parameters")}))
+        print(json.dumps({k: out[k] for k in ("genome", "family", "size", "description",
+                                              "fitness", "fitness_kind", "training_mse",
+                                              "held_out_mse", "parameters")}))
     else:
         print(f"genome {result.genome}: {result.describe()}")
-        print(f"fitness (MSE) {result.fitness:.6g}; {result.parameters} stored parameters; "
-              f"{result.generations} generations")
+        print(f"fitness ({result.fitness_kind}) {result.fitness:.6g}; MSE on the data "
+              f"{result.training_mse:.6g}, left out {result.held_out_mse:.6g}; "
+              f"{result.parameters} stored numbers; {result.generations} generations")
     if args.plot:
         target = Path(args.plot_out) if args.plot_out else Path(args.data).with_suffix(".fit.png")
         approximation.draw(result, x, y, target, title=Path(args.data).name)
@@ -523,6 +527,14 @@ def parser() -> argparse.ArgumentParser:
     fitting.add_argument("data", metavar="DATA", help=".csv or .npz; last column the values")
     fitting.add_argument("--seed", type=int, default=0, help="GA seed")
     fitting.add_argument("--max-gene", type=int, default=15, help="cap on the second gene")
+    fitting.add_argument("--fitness", choices=("press", "mse"), default="press",
+                         help="what the GA minimises: the leave-one-out error (press, default) "
+                              "or the error on the data (mse, Eq. 4.8)")
+    fitting.add_argument("--parsimony", type=float, default=0.05,
+                         help="the smallest genome within 1 + this of the best fitness wins "
+                              "(default 0.05; 0: the best alone)")
+    fitting.add_argument("--size-penalty", type=float, default=0.0,
+                         help="added to the fitness per stored number (default 0)")
     fitting.add_argument("--json", action="store_true", help="print one JSON object")
     fitting.add_argument("--plot", action="store_true", help="draw the fit and the GA history")
     fitting.add_argument("--plot-out", help="figure path (default DATA.fit.png)")

@@ -196,7 +196,24 @@ class GAConfig:
     PC compares and rolls out the approximated greedy policy (Eq. 5.2), and the final controller
     uses each level's approximation inside that level's regions (``controller =
     "approximation"``) or the tables (``"table"``). ``exclude_goals`` leaves the pseudo-goals
-    (terminal, never updated) out of the data."""
+    (terminal, never updated) out of the data.
+
+    ``fitness`` is what the GA minimises: ``"policy"`` (default), one genome for all action
+    tables of a region, scored by the share of its vertices whose greedy action the fits do not
+    keep, fitted and left out one at a time (PC judges the policy, not the values);
+    ``"press"``, every table's leave-one-out error, which judges a fit on points it was not
+    fitted to (an interpolant scores +inf); or ``"mse"``, Eq. 4.8 on the fitted points (the
+    dissertation's; the Ch. IV illustrations use it).
+    ``parsimony`` (Ch. XII, items 5-6): the smallest genome within ``1 + parsimony`` times the
+    best fitness wins; ``size_penalty`` adds that much per stored number. ``fallback =
+    "tables"``: at each pause PC also scores the table's greedy policy, and a region whose
+    approximated policy succeeds less often by more than ``fallback_tolerance`` is judged on its
+    table at that pause. ``corrections``: at the end of a level the final controller keeps the
+    table's greedy action at the vertices where the fits' differs (two stored numbers each: the
+    vertex and its action), and a region whose fits and corrections would store as many numbers
+    as its table keeps the table; without corrections a region keeps its table when its fits
+    failed PC at its last pause. ``data``: ``"region"`` fits every region from its own
+    vertices, ``"all"`` the whole level from every vertex learned so far (the dissertation's)."""
 
     enabled: bool = False
     max_gene: int = field(
@@ -207,8 +224,31 @@ class GAConfig:
     )
     allow_underdetermined: bool = True
     exclude_goals: bool = False
+    data: str = field(
+        default="region",
+        metadata=check(lambda v: v in ("region", "all"), '"region" or "all"'),
+    )
+    fitness: str = field(
+        default="policy",
+        metadata=check(lambda v: v in ("press", "mse", "policy"),
+                       '"press" (leave-one-out error), "mse" (Eq. 4.8, on the fitted points) '
+                       'or "policy" (the greedy actions kept)'),
+    )
+    parsimony: float = field(
+        default=0.05,
+        metadata=check(lambda v: v >= 0, "a number >= 0 (relative tolerance on the best "
+                                         "fitness within which the smallest genome wins)"),
+    )
     size_penalty: float = field(
         default=0.0, metadata=check(lambda v: v >= 0, "a number >= 0 (added per parameter)")
+    )
+    corrections: bool = True
+    fallback: str = field(
+        default="tables",
+        metadata=check(lambda v: v in ("tables", "none"), '"tables" or "none"'),
+    )
+    fallback_tolerance: float = field(
+        default=0.02, metadata=check(lambda v: 0 <= v <= 1, "a number in [0, 1]")
     )
     controller: str = field(
         default="approximation",

@@ -127,11 +127,13 @@ class Controller:
     def from_result(cls, result, dtype=None, source: str = "table") -> Controller:
         """The controller of a finished run. ``source``: ``"table"`` acts on the learned
         action values, ``"approximation"`` on the GA's approximation of each level inside that
-        level's regions (runs with the GA on)."""
+        level's regions (runs with the GA on: the fits with their corrections, or the tables a
+        region kept), ``"fits"`` on the GA's fits alone."""
         regions = result.regions
-        if source not in ("table", "approximation"):
-            raise ValueError(f'source: expected "table" or "approximation", got {source!r}')
-        if source == "approximation" and any(r.q_approx is None for r in regions):
+        if source not in ("table", "approximation", "fits"):
+            raise ValueError(f'source: expected "table", "approximation" or "fits", '
+                             f"got {source!r}")
+        if source != "table" and any(r.q_approx is None for r in regions):
             raise ValueError("source: this run has no GA approximations (ga.enabled was off)")
         dtype = dtype or (jnp.float64 if result.config.run.dtype == "float64" else jnp.float32)
         offsets = np.cumsum([0] + [r.grid.size for r in regions])[:-1]
@@ -158,7 +160,11 @@ class Controller:
             starts=jnp.asarray(starts, jnp.int32),
             start_points=jnp.asarray(first.grid.coordinates(starts), dtype),
         )
-        values = [r.q_approx if source == "approximation" else r.q for r in regions]
+        values = {
+            "table": [r.q for r in regions],
+            "approximation": [r.q_approx for r in regions],
+            "fits": [r.q_approx if r.q_fits is None else r.q_fits for r in regions],
+        }[source]
         q = jnp.asarray(np.concatenate(values, axis=1), dtype)
         levels = {}
         for r in regions:

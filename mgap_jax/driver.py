@@ -18,6 +18,7 @@ can be plugged in the same way.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -191,6 +192,11 @@ def _item_keys(seeds, level: int, regions: int | Sequence[int], pause: int, purp
     )
 
 
+def _either(pick, table, approx):
+    """``table`` where ``pick (B, R)`` is set, else ``approx`` (leading axes ``(B, R)``)."""
+    return jnp.where(pick.reshape(pick.shape + (1,) * (table.ndim - 2)), table, approx)
+
+
 def learn_level(config: Config, problem: GridProblem, level: int, regions: list[_Region],
                 seeds: Sequence[int], *, policy_source: PolicySource | None = None,
                 progress: Progress | None = None,
@@ -261,10 +267,18 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                               np.asarray(state.visits), keys, **extra),
                 dtype,
             )
-        evaluation = pc.evaluate_batch(
-            tables, q_for_policy, previous, params.max_steps,
-            _item_keys(seeds, level, key_index, pause, 1), config.pc.rollouts,
-        )
+        pc_keys = _item_keys(seeds, level, key_index, pause, 1)
+        evaluation = pc.evaluate_batch(tables, q_for_policy, previous, params.max_steps,
+                                       pc_keys, config.pc.rollouts)
+        if hasattr(policy_source, "keep_tables") and config.ga.fallback == "tables":
+            # the table's own policy, from the same starts: a region whose approximation does
+            # worse by more than the tolerance keeps its table (and PC judges the table)
+            own = pc.evaluate_batch(tables, state.q, previous, params.max_steps, pc_keys,
+                                    config.pc.rollouts)
+            kept = np.asarray(own.success - evaluation.success) > config.ga.fallback_tolerance
+            policy_source.keep_tables(kept, active)
+            evaluation = jax.tree_util.tree_map(functools.partial(_either, jnp.asarray(kept)),
+                                                own, evaluation)
         new_episodes = np.asarray(state.episodes)
         if snapshot_counts:
             q_now = np.asarray(state.q)
@@ -330,6 +344,8 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                 history_policy_change=hist_change[:, :, r],
                 max_steps=_max_steps(config, region.grid),
                 q_approx=None if approximation is None else approximation.q_regions[r],
+                q_fits=None if approximation is None or approximation.q_fits is None
+                else approximation.q_fits[r],
                 q_snapshots=snapshots[:, :, r, :size] if snapshot_counts else None,
                 snapshot_episodes=snapshot_counts,
             )
@@ -495,9 +511,12 @@ def run(config: Config, *, problem: GridProblem | None = None,
         # the multi-resolution controller on the approximations, and on the tables for reference
         approximated = controller_module.Controller.from_result(result, source="approximation")
         success = approximated.success(final_keys, n_starts=config.run.final_rollouts)
+        fits_alone = controller_module.Controller.from_result(result, source="fits")
         result.extra["per_run"] = {
             "final_success_approximation": success,
             "final_success_tables": result.final_success.copy(),
+            "final_success_fits": fits_alone.success(final_keys,
+                                                     n_starts=config.run.final_rollouts),
         }
         if config.ga.controller == "approximation":
             result.final_success = success

@@ -1,24 +1,43 @@
 """The GA in the MGAP loop: approximated action tables as the pause's policy (SPEC 4, 5).
 
 At every pause of level ``j`` each action table of each run is approximated by the GA (Ch. IV)
-from all vertices learned so far: the vertices of the current level's regions with their current
-action values, and the vertices of earlier levels with their final values, except those that a
-finer level's region covers (the finer level holds the same points with newer values). With
-``ga.exclude_goals`` the pseudo-goals are left out too: an episode ends there, so their values
-are never learned (they keep their initial or carried-over values). The default keeps them, as
-the dissertation's "all vertices" does: carried over from the coarser level they shape the
-approximation's peak around the goal, and on ``thermal-2d-mgap`` leaving them out made level 3
-miss its success criterion on 4 seeds out of 4. The approximation gives a value, and a greedy
-action, at every vertex either way. PC then
-compares and rolls out the greedy policy of the approximations at the current level's vertices
-(Eq. 5.2). The points are the same at every pause of a level, so the fitness tables of all
-``B x 2N`` tables are one compiled call per level, and each distinct chosen genome is fitted to
-all of them in one more.
+and PC compares and rolls out the greedy policy of the approximations at the current level's
+vertices (Eq. 5.2). What a fit is made from is ``ga.data``:
 
-When a level ends, each run keeps the approximations of its last active pause: the bit strings
-per action, the stored numbers (centres + weights, :func:`mgap_jax.basis.n_parameters`) and the
-approximated action values at every vertex of the level's regions, which the final controller
-uses inside that level's regions (SPEC 4, last bullets of Ch. VIII.4.c).
+* ``"region"`` (default): every region of the level has its own fits, made from its own
+  vertices. The final controller uses a level's approximation only inside that level's regions
+  (and the coarser levels' own fits elsewhere), so a fit has to resolve its region's detail and
+  nothing else; measured on ``airfoil-mgap``, the best greedy agreement any genome reached on
+  the level-3 data of both regions together was 0.70, against 0.95 on each region alone.
+* ``"all"`` (the dissertation's "all vertices learned so far"): one fit per action for the
+  whole level, from the current regions' vertices with their current action values and the
+  earlier levels' vertices with their final values, except those that a finer level's region
+  covers (the finer level holds the same points with newer values).
+
+With ``ga.exclude_goals`` the pseudo-goals are left out of the data: an episode ends there, so
+their values are never learned (they keep their initial or carried-over values). The default
+keeps them, as the dissertation's "all vertices" does: carried over from the coarser level they
+shape the approximation's peak around the goal, and on ``thermal-2d-mgap`` leaving them out
+made level 3 miss its success criterion on 4 seeds out of 4 (with ``data = "all"`` and Eq. 4.8).
+
+What the GA minimises is ``ga.fitness`` (:func:`mgap_jax.basis.fitness_tables`): the
+leave-one-out error of every action table (``"press"``), Eq. 4.8 (``"mse"``), or the greedy
+actions the fits keep (``"policy"``: one genome for all action tables of a run's region, the
+fraction of its learnable vertices whose greedy action differs from the table's, fitted and
+left out). Except with ``"mse"``, a genome that would store as many numbers per action as its
+data has points is no approximation and is never chosen. The points are the same at every
+pause of a level, so each group's factorisations are kept (:class:`mgap_jax.basis.FitnessPlan`)
+and every pause's fitness tables are one product per genome; all GAs of the pause run side by
+side in one call, and each distinct chosen genome is fitted to all tables that chose it in one
+more.
+
+With ``ga.fallback = "tables"`` the driver also scores each region's table policy at every
+pause (:meth:`GAPolicy.keep_tables`); a region whose approximated policy succeeds less often by
+more than ``ga.fallback_tolerance`` keeps its table. When a level ends, each run keeps the
+approximations of its last active pause: the bit strings, the stored numbers (the fits' numbers,
+:func:`mgap_jax.basis.n_parameters`, plus one per state-action pair of every kept table), the
+greedy agreement, and the values at every vertex of the level's regions that the final
+controller uses there (SPEC 4, last bullets of Ch. VIII.4.c).
 """
 
 from __future__ import annotations
@@ -37,17 +56,35 @@ from mgap_jax.grids import Grid
 
 @dataclass
 class LevelFit:
-    """The approximations a run batch ended a level with (leading axes: runs, actions)."""
+    """The approximations a run batch ended a level with (leading axes: runs, fit groups,
+    actions; a group is one region with ``ga.data = "region"``, the whole level with
+    ``"all"``).
 
-    genomes: np.ndarray  # (B, A) genome indices
-    fitness: np.ndarray  # (B, A) mean squared error on the data
-    stored_numbers: np.ndarray  # (B,) centres + weights over the actions
-    data_points: int  # points the fits were made from
-    q_regions: list[np.ndarray]  # per region (B, V_r, A): approximated values at its vertices
-    fits: list[list[basis.Fit]]  # [run][action]
+    ``q_regions`` are the values the final controller uses in each region: the approximation's,
+    or the table's where the region kept its table (``kept_tables``). ``stored_numbers`` counts
+    the numbers of the fits that a region of the run uses, plus one number per state-action
+    pair of every kept table."""
+
+    genomes: np.ndarray  # (B, G, A) genome indices
+    fitness: np.ndarray  # (B, G, A) the chosen genomes' raw fitness (ga.fitness) on the data
+    stored_numbers: np.ndarray  # (B,) the fits' numbers, plus the kept tables' pairs
+    data_points: int  # points the fits were made from, over the groups
+    q_regions: list[np.ndarray]  # per region (B, V_r, A): the values the controller uses
+    fits: list[list[list[basis.Fit]]]  # [run][group][action]
+    groups: list[list[int]] = field(default_factory=lambda: [[0]])  # regions of each group
+    kept_tables: np.ndarray | None = None  # (B, R) the region kept its table
+    greedy_agreement: np.ndarray | None = None  # (B,) approximation's greedy = table's
+    training_mse: np.ndarray | None = None  # (B, G, A) error on the fitted points
+    fit_numbers: np.ndarray | None = None  # (B, G) numbers of each group's fits
+    q_fits: list[np.ndarray] | None = None  # per region (B, V_r, A): the fits' own values
+    corrections: np.ndarray | None = None  # (B,) vertices where the table's action is kept
 
     def bit_strings(self, run: int) -> list[str]:
-        return [basis.genome_bits(int(g)) for g in self.genomes[run]]
+        """The run's genomes, group by group, action by action."""
+        return [basis.genome_bits(int(g)) for g in self.genomes[run].reshape(-1)]
+
+    def group_of(self, region: int) -> int:
+        return next(g for g, regions in enumerate(self.groups) if region in regions)
 
 
 @dataclass
@@ -60,6 +97,18 @@ class _Done:
 
 
 @dataclass
+class _Group:
+    """The data of one set of fits: its points, where their values come from, the regions
+    whose vertices it predicts, and the points whose greedy action PC judges."""
+
+    points: np.ndarray  # (n, N)
+    parts: list[tuple]  # ("region", r, rows) or ("done", done, keep), in the points' order
+    regions: list[int]
+    judged: np.ndarray  # (n,) bool
+    plan: basis.FitnessPlan | bool | None = None  # built at the first pause (False: too big)
+
+
+@dataclass
 class GAPolicy:
     """A :class:`mgap_jax.driver.PolicySource` that approximates the tables with the GA."""
 
@@ -67,11 +116,12 @@ class GAPolicy:
     seeds: Sequence[int]
     done: list[_Done] = field(default_factory=list)
     _level: int = 0
-    _points: np.ndarray | None = None
+    _groups: list[_Group] | None = None
     _latest: LevelFit | None = None
-    _plan: basis.FitnessPlan | bool | None = None  # of the level's points (False: too big)
     pauses: int = 0
     levels: dict[int, LevelFit] = field(default_factory=dict)
+    _kept: np.ndarray | None = None  # (B, R) regions of the level that keep their tables
+    _unusable: list[int] = field(default_factory=list)  # regions no genome can approximate
 
     def __post_init__(self):
         ga = self.config.ga
@@ -85,40 +135,82 @@ class GAPolicy:
         except ValueError as error:
             raise ConfigError(f"ga: {error}") from None
 
+    @property
+    def _points(self) -> np.ndarray | None:
+        """The points of the level's first group (all of them with ``data = "all"``)."""
+        return None if self._groups is None else self._groups[0].points
+
     # ------------------------------------------------------------------ data of a pause
 
     def _start_level(self, level: int, regions: Sequence[Grid],
                      goals: Sequence[np.ndarray] | None) -> None:
-        """The points of the level: the current regions' learnable vertices first, then the
-        earlier levels' learnable vertices that no finer region covers."""
+        """The groups of the level's fits and their points: a region's data rows are its
+        vertices (less the pseudo-goals with ``exclude_goals``); with ``data = "all"`` the one
+        group adds the earlier levels' vertices that no finer region covers."""
         self._level = level
         self._grids = list(regions)
         if goals is None:
             goals = [np.zeros(grid.size, bool) for grid in regions]
         self._goals = [np.asarray(g, bool) for g in goals]
-        self._rows = [np.flatnonzero(~g) for g in self._goals]
-        parts = [grid.vertices()[rows] for grid, rows in zip(regions, self._rows, strict=True)]
-        self._old_rows = []
-        finer = list(regions)
-        for done in reversed(self.done):  # newest first: a level is covered by all finer ones
-            keep = ~done.goal
-            for box in finer:
-                keep &= ~box.contains(done.points)
-            parts.append(done.points[keep])
-            self._old_rows.append((done, keep))
-            finer = finer + done.boxes
-        self._points = np.concatenate(parts, axis=0)
+        exclude = self.config.ga.exclude_goals
+        rows = [np.flatnonzero(~g) if exclude else np.arange(g.size) for g in self._goals]
+        own = [("region", r, rows[r]) for r in range(len(regions))]
+        judged = [~self._goals[r][rows[r]] for r in range(len(regions))]
+        if self.config.ga.data == "region":
+            self._groups = [
+                _Group(points=grid.vertices()[rows[r]], parts=[own[r]], regions=[r],
+                       judged=judged[r])
+                for r, grid in enumerate(regions)
+            ]
+        else:
+            parts, points, flags = list(own), [], list(judged)
+            points = [grid.vertices()[rows[r]] for r, grid in enumerate(regions)]
+            finer = list(regions)
+            for done in reversed(self.done):  # newest first: covered by all finer levels
+                keep = np.ones(done.points.shape[0], bool) if not exclude else ~done.goal
+                for box in finer:
+                    keep &= ~box.contains(done.points)
+                parts.append(("done", done, keep))
+                points.append(done.points[keep])
+                flags.append(np.zeros(int(keep.sum()), bool))
+                finer = finer + done.boxes
+            self._groups = [_Group(points=np.concatenate(points, axis=0), parts=parts,
+                                   regions=list(range(len(regions))),
+                                   judged=np.concatenate(flags))]
         self._latest = None
-        self._plan = None  # the fitness plan of these points, built at the first pause
+        self._kept = None
 
-    def _data(self, q: np.ndarray) -> np.ndarray:
-        """Values ``(B, A, n)`` at the level's points for the current tables ``q (B, R, V, A)``."""
-        parts = [q[:, r, rows] for r, rows in enumerate(self._rows)]
-        parts += [done.values[:, keep] for done, keep in self._old_rows]
-        values = np.concatenate(parts, axis=1)  # (B, n, A)
-        return np.transpose(values, (0, 2, 1))
+    def _data(self, q: np.ndarray, group: int = 0) -> np.ndarray:
+        """Values ``(B, A, n)`` at a group's points for the current tables ``q (B, R, V, A)``."""
+        values = []
+        for kind, source, rows in self._groups[group].parts:
+            values.append(q[:, source, rows] if kind == "region" else source.values[:, rows])
+        return np.transpose(np.concatenate(values, axis=1), (0, 2, 1))
 
     # ------------------------------------------------------------------ the pause
+
+    def _fitness(self, group: _Group, x: np.ndarray, ys: np.ndarray, n_actions: int):
+        """The raw fitness tables of one group: (B * A, 128), or (B, 128) for ``"policy"``."""
+        ga = self.config.ga
+        options = dict(max_gene=ga.max_gene, max_basis=ga.max_basis or None,
+                       allow_underdetermined=ga.allow_underdetermined, fitness=ga.fitness,
+                       n_actions=n_actions)
+        weights = group.judged.astype(x.dtype)
+        # every pause of a level fits the same points: their factorisations are kept
+        # (basis.FitnessPlan), unless they would take more memory than it allows
+        if group.plan is None:
+            group.plan = basis.FitnessPlan.build(x, **options) or False
+        if group.plan:
+            raw = np.asarray(group.plan.tables(ys, weights), np.float64)
+        else:
+            raw = np.asarray(basis.fitness_tables(x, ys, weights=weights, **options),
+                             np.float64)
+        if ga.fitness != "mse":  # an approximation stores fewer numbers than its data
+            ndim = x.shape[1]
+            too_big = [g for g in range(basis.N_GENOMES)
+                       if basis.n_parameters(g, ndim) >= x.shape[0]]
+            raw[:, too_big] = np.inf
+        return raw
 
     def __call__(self, level: int, regions: Sequence[Grid], q: np.ndarray, visits: np.ndarray,
                  key, active: np.ndarray | None = None,
@@ -126,62 +218,94 @@ class GAPolicy:
         """The approximated action values ``(B, R, V, A)`` at the regions' vertices.
 
         ``active (B,)``: the runs still learning (the others keep their earlier fits);
-        ``goals``: per region, its pseudo-goals (left out of the data)."""
-        if level != self._level or self._points is None:
-            self._start_level(level, regions, goals if self.config.ga.exclude_goals else None)
+        ``goals``: per region, its pseudo-goals."""
+        if level != self._level or self._groups is None:
+            self._start_level(level, regions, goals)
         n_runs, n_regions, n_vertices, n_actions = q.shape
-        ys = self._data(np.asarray(q, np.float64)).reshape(n_runs * n_actions, -1)
         ga = self.config.ga
+        policy = ga.fitness == "policy"
         dtype = jnp.float64 if self.config.run.dtype == "float64" else jnp.float32
-        x = np.asarray(self._points, dtype)
-        ys = np.asarray(ys, dtype)
-        options = dict(max_gene=ga.max_gene, max_basis=ga.max_basis or None,
-                       allow_underdetermined=ga.allow_underdetermined,
-                       size_penalty=ga.size_penalty)
+        q64 = np.asarray(q, np.float64)
+        n_groups = len(self._groups)
+        data, raws, usable = [], [], np.ones(n_groups, bool)
         try:
-            # every pause of a level fits the same points: their factorisations are kept
-            # (basis.FitnessPlan), unless they would take more memory than it allows
-            if self._plan is None:
-                self._plan = basis.FitnessPlan.build(x, **options) or False
-            if self._plan:
-                tables = self._plan.tables(ys)
-            else:
-                tables = basis.fitness_tables(x, ys, **options)
+            for g, group in enumerate(self._groups):
+                x = np.asarray(group.points, dtype)
+                ys = np.asarray(self._data(q64, g).reshape(n_runs * n_actions, -1), dtype)
+                raw = self._fitness(group, x, ys, n_actions)
+                if not np.isfinite(raw).any():  # too few points for any approximation
+                    usable[g] = False
+                    raw = np.where(np.arange(basis.N_GENOMES) == 0, 0.0, np.inf)[None].repeat(
+                        raw.shape[0], axis=0)
+                data.append((x, ys))
+                raws.append(raw)
+            per_set = 1 if policy else n_actions
+            raw = np.stack([r.reshape(n_runs, per_set, -1) for r in raws], axis=1)
+            tables = basis.penalise(jnp.asarray(raw.reshape(-1, basis.N_GENOMES), dtype),
+                                    data[0][0].shape[1], size_penalty=ga.size_penalty,
+                                    parsimony=ga.parsimony)
             # per run, from the run's own key: results do not depend on the batch
-            keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, 3), n_actions))(
+            keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, 3),
+                                                       n_groups * per_set))(
                 jnp.asarray(key)[:, 0]
             ).reshape(-1)
             result = genetic.run_many(keys, tables, self.ga_config)
         except ValueError as error:
             raise ConfigError(f"ga: {error}") from None
-        best = np.asarray(result.best_index).reshape(n_runs, n_actions)
-        fits: dict[int, basis.Fit] = {}
+        best = np.asarray(result.best_index).reshape(n_runs, n_groups, per_set)
+        fitness = np.take_along_axis(raw, best[..., None], axis=-1)[..., 0]
+        best = np.broadcast_to(best, (n_runs, n_groups, n_actions)).copy()
+        fitness = np.broadcast_to(fitness, best.shape).copy()
+
         out = np.zeros(q.shape)
         q_regions = [np.zeros((n_runs, grid.size, n_actions)) for grid in self._grids]
-        chosen = best.reshape(-1)
-        for index in np.unique(chosen):
-            fit, _ = basis.fit_many(x, ys, int(index))
-            fits[int(index)] = fit
-            rows = chosen == index
-            for r, grid in enumerate(self._grids):
-                values = np.asarray(fit.predict(grid.vertices()))  # (B * A, V_r)
-                values = values.reshape(n_runs, n_actions, -1).transpose(0, 2, 1)
-                mask = rows.reshape(n_runs, n_actions)[:, None, :]
-                q_regions[r] = np.where(mask, values, q_regions[r])
+        training = np.zeros(best.shape)
+        fits: list[list[list[basis.Fit | None]]] = [
+            [[None] * n_actions for _ in range(n_groups)] for _ in range(n_runs)]
+        for g, (group, (x, ys)) in enumerate(zip(self._groups, data, strict=True)):
+            chosen = best[:, g].reshape(-1)
+            for index in np.unique(chosen):
+                fit, _ = basis.fit_many(x, ys, int(index))
+                rows = chosen == index
+                training[:, g][rows.reshape(n_runs, n_actions)] = np.asarray(
+                    fit.mse, np.float64)[rows]
+                for row in np.flatnonzero(rows):
+                    fits[row // n_actions][g][row % n_actions] = _select(fit, int(row))
+                for r in group.regions:
+                    grid = self._grids[r]
+                    values = np.asarray(fit.predict(grid.vertices()))  # (B * A, V_r)
+                    values = values.reshape(n_runs, n_actions, -1).transpose(0, 2, 1)
+                    mask = rows.reshape(n_runs, n_actions)[:, None, :]
+                    q_regions[r] = np.where(mask, values, q_regions[r])
         for r, grid in enumerate(self._grids):
             out[:, r, : grid.size] = q_regions[r]
-        fitness = np.asarray(result.best_fitness, np.float64).reshape(n_runs, n_actions)
-        ndim = x.shape[1]
-        stored = np.array([sum(basis.n_parameters(int(g), ndim) for g in row) for row in best])
+        ndim = self._grids[0].ndim
+        numbers = np.array([[sum(basis.n_parameters(int(i), ndim) for i in best[b, g])
+                             if usable[g] else 0 for g in range(n_groups)]
+                            for b in range(n_runs)])
         latest = LevelFit(
-            genomes=best, fitness=fitness, stored_numbers=stored, data_points=int(x.shape[0]),
-            q_regions=q_regions,
-            fits=[[_select(fits[int(best[b, a])], b * n_actions + a) for a in range(n_actions)]
-                  for b in range(n_runs)],
+            genomes=best, fitness=fitness, stored_numbers=numbers.sum(axis=1),
+            data_points=int(sum(group.points.shape[0] for group in self._groups)),
+            q_regions=q_regions, fits=fits,
+            groups=[list(group.regions) for group in self._groups],
+            training_mse=training, fit_numbers=numbers,
         )
+        self._unusable = [r for g, group in enumerate(self._groups) if not usable[g]
+                          for r in group.regions]
         self._latest = _merge(self._latest, latest, active)
         self.pauses += 1
         return out
+
+    def keep_tables(self, kept: np.ndarray, active: np.ndarray) -> None:
+        """Record, for the regions still learning (``active (B, R)``), whether they keep their
+        tables (``kept (B, R)``): their approximated policy did worse in PC than the table's
+        by more than ``ga.fallback_tolerance`` at this pause (or no genome could approximate
+        their data)."""
+        kept, active = np.asarray(kept, bool).copy(), np.asarray(active, bool)
+        kept[:, self._unusable] = True
+        if self._kept is None or self._kept.shape != kept.shape:
+            self._kept = np.zeros(kept.shape, bool)
+        self._kept = np.where(active, kept, self._kept)
 
     # ------------------------------------------------------------------ end of a level
 
@@ -199,9 +323,50 @@ class GAPolicy:
         goal = np.concatenate(self._goals)
         self.done.append(_Done(level=level, points=points, values=values, goal=goal,
                                boxes=list(regions)))
-        latest, self._latest, self._points = self._latest, None, None
+        latest, self._latest, self._groups = self._latest, None, None
+        n_runs, _, n_actions = latest.genomes.shape
+        kept = np.zeros((n_runs, len(regions)), bool) if self._kept is None else self._kept
+        kept[:, self._unusable] = True
+        tables = [np.asarray(q[:, r, : grid.size], np.float64) for r, grid in enumerate(regions)]
+        learnable = [~goal for goal in self._goals]
+        differs = [(np.argmax(fits, axis=-1) != np.argmax(table, axis=-1)) & keep[None, :]
+                   for fits, table, keep in zip(latest.q_regions, tables, learnable, strict=True)]
+        total = sum(int(keep.sum()) for keep in learnable)
+        latest.greedy_agreement = 1.0 - sum(d.sum(axis=1) for d in differs) / max(total, 1)
+        latest.q_fits = [values.copy() for values in latest.q_regions]
+        corrections = np.zeros((n_runs, len(regions)), np.int64)
+        if self.config.ga.corrections:
+            # the table's greedy action where the fits' differs, two numbers a vertex (which
+            # and its action); a group whose fits and corrections would store as many numbers
+            # as its tables keeps the tables
+            corrections = np.stack([d.sum(axis=1) for d in differs], axis=1)
+            kept = kept & np.asarray(self._unusable_mask(len(regions)))[None, :]
+            for g, served in enumerate(latest.groups):
+                cost = latest.fit_numbers[:, g] + 2 * corrections[:, served].sum(axis=1)
+                pairs = sum(regions[r].size for r in served) * n_actions
+                kept[:, served] |= (cost >= pairs)[:, None]
+        stored = np.zeros(n_runs, np.int64)
+        for g, served in enumerate(latest.groups):
+            used = ~kept[:, served].all(axis=1)
+            stored += np.where(used, latest.fit_numbers[:, g], 0)
+        for r, grid in enumerate(regions):
+            corrected = np.where(differs[r][..., None], tables[r], latest.q_regions[r])
+            latest.q_regions[r] = np.where(kept[:, r, None, None], tables[r], corrected
+                                           if self.config.ga.corrections
+                                           else latest.q_regions[r])
+            corrections[:, r] = np.where(kept[:, r], 0, corrections[:, r])
+            stored += kept[:, r] * (grid.size * n_actions) + 2 * corrections[:, r]
+        latest.kept_tables = kept.copy()
+        latest.corrections = corrections.sum(axis=1)
+        latest.stored_numbers = stored
+        self._kept = None
         self.levels[level] = latest
         return latest
+
+    def _unusable_mask(self, n_regions: int) -> np.ndarray:
+        mask = np.zeros(n_regions, bool)
+        mask[self._unusable] = True
+        return mask
 
 
 def _select(fit: basis.Fit, row: int) -> basis.Fit:
@@ -225,4 +390,7 @@ def _merge(old: LevelFit | None, new: LevelFit, active: np.ndarray | None) -> Le
         data_points=new.data_points,
         q_regions=[pick(a, b) for a, b in zip(old.q_regions, new.q_regions, strict=True)],
         fits=[o if k else n for o, n, k in zip(old.fits, new.fits, keep, strict=True)],
+        groups=new.groups,
+        training_mse=pick(old.training_mse, new.training_mse),
+        fit_numbers=pick(old.fit_numbers, new.fit_numbers),
     )

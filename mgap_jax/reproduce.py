@@ -240,9 +240,12 @@ REASONS: dict[str, str] = {
                  "from the dissertation's; several basis sets fit about equally well.",
     "printed": "The printed fitness is far below the variance of the added N(0, 0.001) noise "
                "(1e-6), which no fit can beat without following the noise.",
-    "storage-count": "The package counts every action's centre coordinates (N numbers per "
-                     "centre) and weights; the dissertation counts each distinct centre location "
-                     "once (Tables XXXI, XLIII).",
+    "storage-count": "The package counts what a fit stores (its weights or knot values and its "
+                     "bounding box; the uniform grid of centres follows from the box), per "
+                     "region of every level, plus two numbers per vertex whose greedy action "
+                     "the fits do not keep and the pairs of any table a region kept; the "
+                     "dissertation counts the weights and each distinct centre location once, "
+                     "for the final level's approximation (Tables XXXI, XLIII).",
     "gene-cap": "The second gene is capped at 6 here (thermal-3d-ga): the 16^3 nodes of Table LV "
                 "are out of reach (thermal-3d-ga-full allows them), the approximated policy is "
                 "coarser and PC may not stop the level.",
@@ -647,10 +650,15 @@ ALIASES = {"airfoil": "airfoil-aag-pc"}
 _RECORDED = {
     "run": (("final_success", "final success (multi-resolution controller)", "success"),
             ("final_success_approximation", "final success on the approximations", "success"),
+            ("final_success_tables", "final success on the tables of the same runs", "success"),
+            ("final_success_fits", "final success on the fits alone (no corrections)",
+             "success"),
+            ("greedy_agreement", "greedy agreement of the fits with the tables", "success"),
+            ("storage_reduction_percent", "stored numbers below the pairs (%)", "count"),
             ("episodes_used", "episodes used", "count"),
             ("states_multi", "multi-resolution states", "count"),
             ("stored_final", "stored numbers of the final approximation", "count"),
-            ("fitness_final", "GA fitness (MSE) of the final level, median over actions",
+            ("fitness_final", "GA fitness (ga.fitness) of the final level, median over actions",
              "fitness")),
     "dynamic": (("episodes_used", "episodes learned", "count"),
                 ("theta_min_after_5s", "lowest theta after 5 s (deg)", "count"),
@@ -748,7 +756,9 @@ def _run_fit(case: Case, seeds: Sequence[int], directory: Path, figures: bool) -
         fits = []
         for seed in seeds:
             x, y = _fit_data(case.data, case.noise, seed)
-            fits.append((x, y, approximation.fit(x, y, seed=seed)))
+            # Eq. 4.8 and no parsimony, as the dissertation's Ch. IV illustrations
+            fits.append((x, y, approximation.fit(x, y, seed=seed, fitness="mse",
+                                                 parsimony=0.0)))
         order = np.argsort([result.fitness for _, _, result in fits], kind="stable")
         median = int(order[(len(fits) - 1) // 2])
         if figures:
@@ -876,7 +886,8 @@ def _run_figures(summary: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[s
     runs = summary.get("runs") or [summary]
     out: dict[str, list] = {}
     for key in ("episodes_used", "episodes_allowed", "episode_reduction", "final_success",
-                "final_success_approximation"):
+                "final_success_approximation", "final_success_tables", "final_success_fits",
+                "greedy_agreement", "storage_reduction_percent"):
         if key in runs[0]:
             out[key] = [r[key] for r in runs]
     if "stored_numbers" in runs[0]:

@@ -47,7 +47,10 @@ class RegionRecord:
       history_episodes: ``(P, B)`` episodes at each pause (``-1`` after the run stopped).
       history_success, history_policy_change: ``(P, B)`` at each pause (NaN after stopping).
       max_steps: the step limit of an episode and a rollout here.
-      q_approx: ``(B, V, 2N)`` the GA's approximated action values at the vertices (GA on).
+      q_approx: ``(B, V, 2N)`` the action values the final controller uses with the GA on:
+        the fits', with the table's greedy action kept where theirs differs (corrections) or
+        the table where the region kept it.
+      q_fits: ``(B, V, 2N)`` the GA's fits alone at the vertices.
     """
 
     level: int
@@ -67,6 +70,7 @@ class RegionRecord:
     max_steps: int
     q_approx: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    q_fits: np.ndarray | None = None  # (B, V, 2N) the GA's fits alone (no kept tables)
     q_snapshots: np.ndarray | None = None  # (S, B, V, 2N) at ``snapshot_episodes``
     snapshot_episodes: tuple[int, ...] = ()
 
@@ -136,6 +140,7 @@ def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, An
     used = 0
     allowed = 0
     stored = 0
+    agreeing, judged, corrections = 0.0, 0, 0
     budget = result.config.budget.episodes
     for level in result.levels:
         rois = []
@@ -169,12 +174,34 @@ def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, An
             ndim = len(level.spacing)
             entry["genomes"] = fit.bit_strings(b)
             entry["genome_descriptions"] = [
-                basis.describe(int(g), ndim) for g in fit.genomes[b]
+                basis.describe(int(g), ndim) for g in fit.genomes[b].reshape(-1)
             ]
-            entry["approximation_fitness"] = [float(v) for v in fit.fitness[b]]
+            entry["approximation_fitness"] = [float(v) for v in fit.fitness[b].reshape(-1)]
+            entry["approximation_fitness_kind"] = result.config.ga.fitness
+            if fit.training_mse is not None:
+                entry["training_mse"] = [float(v) for v in fit.training_mse[b].reshape(-1)]
+            if len(fit.groups) > 1 or len(rois) == 1:  # each region has fits of its own
+                for g, served in enumerate(fit.groups):
+                    for r in served:
+                        rois[r]["genomes"] = [basis.genome_bits(int(i))
+                                              for i in fit.genomes[b, g]]
+                        rois[r]["kept_table"] = bool(fit.kept_tables is not None
+                                                     and fit.kept_tables[b, r])
             entry["stored_numbers"] = int(fit.stored_numbers[b])
             entry["pairs"] = int(2 * ndim * sum(r["vertices"] for r in rois))
+            entry["storage_reduction_percent"] = 100.0 * (1.0 - entry["stored_numbers"]
+                                                          / entry["pairs"])
             entry["approximation_points"] = int(fit.data_points)
+            if fit.kept_tables is not None:
+                entry["kept_tables"] = [int(r) for r in np.flatnonzero(fit.kept_tables[b])]
+            if fit.corrections is not None:
+                entry["corrections"] = int(fit.corrections[b])
+                corrections += entry["corrections"]
+            learnable = sum(r["vertices"] - r["pseudo_goals"] for r in rois)
+            if fit.greedy_agreement is not None:
+                entry["greedy_agreement"] = float(fit.greedy_agreement[b])
+                agreeing += entry["greedy_agreement"] * learnable
+                judged += learnable
             stored += int(fit.stored_numbers[b])
         levels.append(entry)
     return {
@@ -186,12 +213,24 @@ def _run_summary(result: Result, b: int, shared: dict[str, Any]) -> dict[str, An
         "episode_reduction": 1.0 - used / allowed if allowed else 0.0,
         "final_success": float(result.final_success[b]),
         **shared,
-        **({"stored_numbers": stored} if any(lv.approximation is not None
-                                             for lv in result.levels) else {}),
+        **(_storage(stored, shared["pairs_multi"], agreeing, judged, corrections)
+           if any(lv.approximation is not None for lv in result.levels) else {}),
         **{k: float(v[b]) for k, v in result.extra.get("per_run", {}).items()},
         "wall_seconds": result.wall_seconds,
         "levels": levels,
     }
+
+
+def _storage(stored: int, pairs: int, agreeing: float, judged: int,
+             corrections: int) -> dict[str, Any]:
+    """The GA's storage against the tables' (Tables XXXI, XLIII), the corrections it holds and
+    the fits' greedy agreement over every level's learnable vertices."""
+    out = {"stored_numbers": stored, "pairs": pairs,
+           "storage_reduction_percent": 100.0 * (1.0 - stored / pairs) if pairs else 0.0,
+           "corrections": corrections}
+    if judged:
+        out["greedy_agreement"] = agreeing / judged
+    return out
 
 
 def summary(result: Result) -> dict[str, Any]:
@@ -215,7 +254,9 @@ def summary(result: Result) -> dict[str, Any]:
         out["seeds"] = list(result.seeds)
         out["runs"] = runs
         keys = ("episodes_used", "episodes_allowed", "episode_reduction", "final_success")
-        keys += tuple(k for k in ("stored_numbers", *result.extra.get("per_run", {}))
+        keys += tuple(k for k in ("stored_numbers", "storage_reduction_percent",
+                                  "greedy_agreement", "corrections",
+                                  *result.extra.get("per_run", {}))
                       if k in runs[0])
         out["median"] = {k: float(np.median([r[k] for r in runs])) for k in keys}
         out["range"] = {k: [float(min(r[k] for r in runs)), float(max(r[k] for r in runs))]
@@ -261,6 +302,8 @@ def _arrays(result: Result) -> dict[str, np.ndarray]:
         out[f"{tag}_history_policy_change"] = region.history_policy_change
         if region.q_approx is not None:
             out[f"{tag}_q_approx"] = region.q_approx
+        if region.q_fits is not None:
+            out[f"{tag}_q_fits"] = region.q_fits
         if region.q_snapshots is not None:
             out[f"{tag}_q_snapshots"] = region.q_snapshots
             out[f"{tag}_snapshot_episodes"] = np.asarray(region.snapshot_episodes)
@@ -272,11 +315,18 @@ def _arrays(result: Result) -> dict[str, np.ndarray]:
         out[f"{tag}_genomes"] = fit.genomes
         out[f"{tag}_approximation_fitness"] = fit.fitness
         out[f"{tag}_stored_numbers"] = fit.stored_numbers
+        out[f"{tag}_groups"] = _group_matrix(fit.groups, len(level.regions))
+        for name in ("kept_tables", "greedy_agreement", "training_mse", "fit_numbers",
+                     "corrections"):
+            if getattr(fit, name) is not None:
+                out[f"{tag}_{name}"] = getattr(fit, name)
         for b, run_fits in enumerate(fit.fits):
-            for a, one in enumerate(run_fits):
-                out[f"{tag}_run{b}_action{a}_lo"] = np.asarray(one.lo)
-                out[f"{tag}_run{b}_action{a}_hi"] = np.asarray(one.hi)
-                out[f"{tag}_run{b}_action{a}_coef"] = np.asarray(one.coef)
+            for g, group_fits in enumerate(run_fits):
+                for a, one in enumerate(group_fits):
+                    name = f"{tag}_run{b}_group{g}_action{a}"
+                    out[f"{name}_lo"] = np.asarray(one.lo)
+                    out[f"{name}_hi"] = np.asarray(one.hi)
+                    out[f"{name}_coef"] = np.asarray(one.coef)
     return out
 
 
@@ -350,6 +400,14 @@ def save(result: Result, directory: str | Path, *, force: bool = False, figures:
     return write_atomically(Path(directory), fill, force=force)
 
 
+def _group_matrix(groups: list[list[int]], n_regions: int) -> np.ndarray:
+    """(G, R) bool: which regions each fit group serves."""
+    out = np.zeros((len(groups), n_regions), bool)
+    for g, regions in enumerate(groups):
+        out[g, regions] = True
+    return out
+
+
 def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
     tag = f"level{level_data['level']}"
     if f"{tag}_genomes" not in arrays:
@@ -358,19 +416,33 @@ def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
 
     genomes = arrays[f"{tag}_genomes"]
     fitness = arrays[f"{tag}_approximation_fitness"]
+    if genomes.ndim == 2:  # written before fits had groups: one group, the whole level
+        genomes, fitness = genomes[:, None], fitness[:, None]
+
+        def name(b, g, a):
+            return f"{tag}_run{b}_action{a}"
+    else:
+        def name(b, g, a):
+            return f"{tag}_run{b}_group{g}_action{a}"
     fits = [
         [
-            basis.Fit(
-                lo=arrays[f"{tag}_run{b}_action{a}_lo"],
-                hi=arrays[f"{tag}_run{b}_action{a}_hi"],
-                coef=arrays[f"{tag}_run{b}_action{a}_coef"],
-                mse=fitness[b, a],
-                index=int(genomes[b, a]),
-            )
-            for a in range(genomes.shape[1])
+            [
+                basis.Fit(
+                    lo=arrays[f"{name(b, g, a)}_lo"],
+                    hi=arrays[f"{name(b, g, a)}_hi"],
+                    coef=arrays[f"{name(b, g, a)}_coef"],
+                    mse=fitness[b, g, a],
+                    index=int(genomes[b, g, a]),
+                )
+                for a in range(genomes.shape[2])
+            ]
+            for g in range(genomes.shape[1])
         ]
         for b in range(genomes.shape[0])
     ]
+    groups = arrays.get(f"{tag}_groups")
+    groups = ([list(range(len(regions)))] if groups is None
+              else [[int(r) for r in np.flatnonzero(row)] for row in groups])
     return LevelFit(
         genomes=genomes,
         fitness=fitness,
@@ -378,6 +450,13 @@ def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
         data_points=int(level_data.get("approximation_points", 0)),
         q_regions=[r.q_approx for r in regions],
         fits=fits,
+        groups=groups,
+        q_fits=[r.q_fits for r in regions] if all(r.q_fits is not None for r in regions)
+        else None,
+        **{name: arrays[f"{tag}_{name}"]
+           for name in ("kept_tables", "greedy_agreement", "training_mse", "fit_numbers",
+                     "corrections")
+           if f"{tag}_{name}" in arrays},
     )
 
 
@@ -417,6 +496,7 @@ def load(directory: str | Path) -> Result:
                     history_policy_change=arrays[f"{tag}_history_policy_change"],
                     max_steps=int(roi.get("max_steps", 0)),
                     q_approx=arrays[f"{tag}_q_approx"] if f"{tag}_q_approx" in arrays else None,
+                    q_fits=arrays[f"{tag}_q_fits"] if f"{tag}_q_fits" in arrays else None,
                     q_snapshots=arrays.get(f"{tag}_q_snapshots"),
                     snapshot_episodes=tuple(int(c) for c in arrays.get(
                         f"{tag}_snapshot_episodes", ())),
@@ -444,7 +524,8 @@ def load(directory: str | Path) -> Result:
             "finest_spacing": data.get("finest_spacing", problem["spacing"]),
             "per_run": {
                 k: np.asarray([r[k] for r in runs], np.float64)
-                for k in ("final_success_approximation", "final_success_tables")
+                for k in ("final_success_approximation", "final_success_tables",
+                          "final_success_fits")
                 if k in runs[0]
             },
         },

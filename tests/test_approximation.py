@@ -28,8 +28,10 @@ def test_mgap_fit_reads_a_csv_and_prints_json(tmp_path, capsys, x64):
     np.savetxt(data, np.column_stack([x, y]), delimiter=",", header="x,y", comments="")
     assert cli.main(["fit", str(data), "--json", "--plot"]) == 0
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert set(printed) == {"genome", "family", "size", "fitness", "parameters"}
-    assert printed["fitness"] < 1e-20
+    assert {"genome", "family", "size", "fitness", "parameters", "description", "fitness_kind",
+            "training_mse", "held_out_mse"} == set(printed)
+    assert printed["fitness_kind"] == "press" and printed["fitness"] < 1e-20
+    assert printed["training_mse"] <= printed["held_out_mse"] < 1e-20
     assert (tmp_path / "line.fit.png").stat().st_size > 1000
 
 
@@ -55,5 +57,7 @@ def test_with_noise_the_best_fitness_is_the_noise_variance(case, x64):
         x = np.stack(np.meshgrid(a, a, indexing="ij"), axis=-1).reshape(-1, 2)
         y = (1 - x[:, 0]) ** 2 + 100 * (x[:, 1] - x[:, 0] ** 2) ** 2
     noisy = y + rng.normal(0.0, 0.001, y.shape)
-    result = approximation.fit(x, noisy, seed=1)
-    assert 0.5e-6 <= result.fitness <= 2e-6, (result.genome, result.fitness)
+    for fitness in ("mse", "press"):  # the error on the data, and left out
+        result = approximation.fit(x, noisy, seed=1, fitness=fitness)
+        assert 0.5e-6 <= result.fitness <= 2e-6, (fitness, result.genome, result.fitness)
+        assert result.training_mse <= result.held_out_mse

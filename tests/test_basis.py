@@ -31,8 +31,8 @@ def test_genome_numbering_and_words():
     assert B.n_basis(_index(0, 4), 3) == math.comb(7, 3)
     assert B.n_basis(_index(1, 15), 2) == 481
     assert B.n_basis(_index(6, 15), 2) == 289
-    assert B.n_parameters(_index(6, 15), 2) == 289 * 3
-    assert B.n_parameters(_index(0, 2), 2) == 6
+    assert B.n_parameters(_index(6, 15), 2) == 289 + 4  # weights and the bounding box
+    assert B.n_parameters(_index(0, 2), 2) == 6 + 4
     with pytest.raises(ValueError, match="genome index"):
         B.genome_bits(128)
 
@@ -176,7 +176,7 @@ def test_fitness_table_matches_numpy_lstsq(x64):
     rng = np.random.default_rng(6)
     x = rng.uniform([-2, 0], [1, 5], (50, 2))
     y = np.cos(x[:, 0] * 2) * x[:, 1] + rng.normal(0, 0.1, 50)
-    table = np.asarray(B.fitness_table(x, y, max_gene=5))
+    table = np.asarray(B.fitness_table(x, y, max_gene=5, fitness="mse"))
     for family in (0, 1, 4, 5, 6, 7):
         for b in range(6):
             phi = _np_design(family, b, x)
@@ -199,7 +199,7 @@ def test_nested_families_on_rank_deficient_grid_data_match_numpy_lstsq(x64):
     axis = np.linspace(-1.0, 2.0, 11)
     x = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
     y = np.exp(-x[:, 0] ** 2) * np.sin(2 * x[:, 1])
-    table = np.asarray(B.fitness_table(x, y))
+    table = np.asarray(B.fitness_table(x, y, fitness="mse"))
     for family in (0, 1):
         for b in range(16):
             if B.n_basis(_index(family, b), 2) > len(x):
@@ -219,7 +219,7 @@ def test_fitness_plan_matches_numpy_lstsq(x64):
     rng = np.random.default_rng(3)
     ys = np.stack([np.exp(-x[:, 0] ** 2) * np.sin(2 * x[:, 1]),
                    x[:, 0] * x[:, 1] + rng.normal(0, 0.05, len(x))])
-    plan = B.FitnessPlan(x, max_gene=15)
+    plan = B.FitnessPlan(x, max_gene=15, fitness="mse")
     table = np.asarray(plan.tables(ys))
     again = np.asarray(plan.tables(2.0 * ys))  # the same bases serve every batch
     np.testing.assert_allclose(again, 4.0 * table, rtol=1e-9, atol=1e-15)
@@ -233,7 +233,7 @@ def test_fitness_plan_matches_numpy_lstsq(x64):
                 np.testing.assert_allclose(table[d, _index(family, b)], ref, rtol=1e-6,
                                            atol=1e-8 * np.mean(y**2),
                                            err_msg=f"{family} {b} {d}")
-    one_shot = np.asarray(B.fitness_tables(x, ys))
+    one_shot = np.asarray(B.fitness_tables(x, ys, fitness="mse"))
     interpolation = [_index(f, b) for f in (2, 3) for b in range(16)]
     np.testing.assert_array_equal(table[:, interpolation], one_shot[:, interpolation])
 
@@ -247,7 +247,7 @@ def test_fitness_plan_float32_agrees_with_fitness_tables():
     rng = np.random.default_rng(4)
     ys = (np.sin(2 * x[:, 0] + x[:, 1])[None] * rng.uniform(0.5, 2.0, (5, 1))
           + rng.normal(0, 0.01, (5, len(x)))).astype(np.float32)
-    options = dict(max_gene=6, max_basis=200, size_penalty=1e-6)
+    options = dict(max_gene=6, max_basis=200, size_penalty=1e-6, fitness="mse")
     plan = B.FitnessPlan.build(x, **options)
     assert plan is not None and plan.nbytes > 0
     got = np.asarray(plan.tables(ys))
@@ -296,7 +296,7 @@ def test_underdetermined_fit_is_minimum_norm(x64):
 def test_chapter_iv_quadratic(x64):
     x = np.linspace(0, 10, 101)
     y = 2 * x**2 + x - 3
-    table = np.asarray(B.fitness_table(x[:, None], y))
+    table = np.asarray(B.fitness_table(x[:, None], y, fitness="mse"))
     assert table.dtype == np.float64
     assert table.min() < 1e-18
     assert table[B.genome_index("0000010")] < 1e-18
@@ -307,7 +307,7 @@ def test_chapter_iv_rosenbrock(x64):
     g = np.linspace(-2, 2, 41)
     p = np.array(list(itertools.product(g, g)))
     z = (1 - p[:, 0]) ** 2 + 100 * (p[:, 1] - p[:, 0] ** 2) ** 2
-    tables = np.asarray(B.fitness_tables(p, np.stack([z, 2 * z])))
+    tables = np.asarray(B.fitness_tables(p, np.stack([z, 2 * z]), fitness="mse"))
     assert tables.shape == (2, 128)
     assert tables[0].min() < 1e-16
     assert tables[0][B.genome_index("0000100")] < 1e-16
@@ -323,19 +323,21 @@ def test_caps_give_inf_not_errors():
     rng = np.random.default_rng(8)
     x = rng.uniform(0, 1, (12, 2)).astype(np.float32)
     y = (x[:, 0] + x[:, 1] ** 2).astype(np.float32)
-    table = np.asarray(B.fitness_table(x, y, max_gene=4, max_basis=20))
+    table = np.asarray(B.fitness_table(x, y, max_gene=4, max_basis=20, fitness="mse"))
     assert table.dtype == np.float32
     for g in range(128):
         over = g % 16 > 4 or B.n_basis(g, 2) > 20
         assert np.isinf(table[g]) == over, g
     strict = np.asarray(
-        B.fitness_table(x, y, max_gene=4, max_basis=20, allow_underdetermined=False)
+        B.fitness_table(x, y, max_gene=4, max_basis=20, allow_underdetermined=False,
+                         fitness="mse")
     )
     for g in range(128):
         ls = g // 16 not in (2, 3)
         if np.isfinite(table[g]):
             assert np.isinf(strict[g]) == (ls and B.n_basis(g, 2) > 12), g
-    penal = np.asarray(B.fitness_table(x, y, max_gene=4, max_basis=20, size_penalty=1e-3))
+    penal = np.asarray(B.fitness_table(x, y, max_gene=4, max_basis=20, size_penalty=1e-3,
+                                           fitness="mse"))
     params = np.array([B.n_parameters(g, 2) for g in range(128)])
     fin = np.isfinite(table)
     np.testing.assert_allclose(penal[fin] - table[fin], 1e-3 * params[fin], rtol=1e-3)
@@ -345,7 +347,7 @@ def test_large_genomes_capped_without_building():
     rng = np.random.default_rng(9)
     x = rng.uniform(0, 1, (40, 4)).astype(np.float32)
     y = np.sin(x).sum(1).astype(np.float32)
-    table = np.asarray(B.fitness_table(x, y, max_basis=300))  # 17^4 RBF centres never built
+    table = np.asarray(B.fitness_table(x, y, max_basis=300, fitness="mse"))  # 17^4 never built
     mask = B.feasible_mask(40, 4, max_basis=300)
     assert np.array_equal(np.isfinite(table), mask)
     assert np.isinf(table[_index(6, 15)])

@@ -34,9 +34,10 @@ def _keys(n_runs, n_regions=1):
 
 
 def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
-    """The pause's action values are, per action, the standalone fit of the chosen genome to
-    the region's current values, and its reported fitness is that genome's table entry."""
-    source = GAPolicy(_config(), seeds=[0])
+    """With ``fitness = "press"`` the pause's action values are, per action, the standalone fit
+    of the chosen genome to the region's current values, and its reported fitness is that
+    genome's leave-one-out error."""
+    source = GAPolicy(_config(ga={"fitness": "press", "corrections": False}), seeds=[0])
     grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
     x = grid.vertices()
     rng = np.random.default_rng(0)
@@ -45,25 +46,57 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
     out = source(1, [grid], _padded([q], 64), np.zeros((1, 1, 64)), _keys(1))
     fit = source.level_finished(1, [grid], _padded([q], 64))
     assert out.shape == (1, 1, 64, 4)
+    x32 = x.astype(np.float32)
     for a in range(4):
-        index = int(fit.genomes[0, a])
-        table = np.asarray(basis.fitness_table(x.astype(np.float32), q[0, :, a].astype(np.float32)))
-        np.testing.assert_allclose(fit.fitness[0, a], table[index], rtol=1e-4, atol=1e-9)
-        alone = basis.fit(x.astype(np.float32), q[0, :, a].astype(np.float32), index)
+        index = int(fit.genomes[0, 0, a])
+        table = np.asarray(basis.fitness_table(x32, q[0, :, a].astype(np.float32)))
+        np.testing.assert_allclose(fit.fitness[0, 0, a], table[index], rtol=2e-3, atol=1e-9)
+        assert basis.n_parameters(index, 2) < len(x)  # a fit smaller than its data
+        alone = basis.fit(x32, q[0, :, a].astype(np.float32), index)
         np.testing.assert_allclose(out[0, 0, : len(x), a], alone.predict(x), rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(fit.training_mse[0, 0, a], alone.mse, rtol=1e-3, atol=1e-9)
         # (exact fits of wide designs are minimum-norm solutions of ill-conditioned systems:
         # one data set alone and four together differ by float32 round-off times their
         # condition)
-        np.testing.assert_allclose(fit.fits[0][a].predict(x), alone.predict(x), rtol=1e-5,
-                                   atol=1e-5)
-    assert fit.stored_numbers[0] == sum(basis.n_parameters(int(g), 2) for g in fit.genomes[0])
+        np.testing.assert_allclose(fit.fits[0][0][a].predict(x), alone.predict(x), rtol=1e-4,
+                                   atol=1e-4)
+    assert fit.stored_numbers[0] == sum(basis.n_parameters(int(g), 2) for g in fit.genomes[0, 0])
     assert fit.data_points == len(x)
+
+
+def test_corrections_keep_the_tables_greedy_actions_and_are_counted(bowl):
+    """The final controller's greedy action is the table's at every learnable vertex; the
+    stored numbers are the fits' plus two per corrected vertex, or the table's pairs."""
+    source = GAPolicy(_config(), seeds=[0, 1])
+    grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
+    x = grid.vertices()
+    rng = np.random.default_rng(5)
+    q = np.stack([np.stack([np.cos(x[:, 0] - 2 * a) + 0.3 * rng.normal(size=len(x))
+                            for a in range(4)], axis=-1) for _ in range(2)])
+    goal = np.zeros(grid.size, bool)
+    goal[[10, 20]] = True
+    source(1, [grid], _padded([q], 64), np.zeros((2, 1, 64)), _keys(2), goals=[goal])
+    fit = source.level_finished(1, [grid], _padded([q], 64))
+    used = np.argmax(fit.q_regions[0], axis=-1)
+    own = np.argmax(fit.q_fits[0], axis=-1)
+    table = np.argmax(q, axis=-1)
+    np.testing.assert_array_equal(used[:, ~goal], table[:, ~goal])
+    differs = (own != table) & ~goal[None, :]
+    assert differs.any()  # noisy tables: the fits do not keep every greedy action
+    np.testing.assert_allclose(fit.greedy_agreement, 1 - differs.sum(axis=1) / (~goal).sum())
+    for b in range(2):
+        if fit.kept_tables[b, 0]:
+            assert fit.stored_numbers[b] == 4 * grid.size
+        else:
+            assert fit.corrections[b] == differs[b].sum()
+            assert fit.stored_numbers[b] == fit.fit_numbers[b, 0] + 2 * differs[b].sum()
+            assert fit.stored_numbers[b] < 4 * grid.size
 
 
 @pytest.mark.slow  # 30 s: a whole MGAP run on the bowl with a finer region
 def test_a_level_learns_from_earlier_levels_except_where_a_finer_region_covers(bowl):
     """With ``exclude_goals`` the pseudo-goals are left out too."""
-    source = GAPolicy(_config(ga={"exclude_goals": True}), seeds=[0, 1])
+    source = GAPolicy(_config(ga={"exclude_goals": True, "data": "all"}), seeds=[0, 1])
     coarse = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
     fine = Grid.make((2.0, 1.0), (4.0, 3.0), (0.5, 0.5))
     rng = np.random.default_rng(1)
@@ -89,7 +122,7 @@ def test_a_level_learns_from_earlier_levels_except_where_a_finer_region_covers(b
     fit = source.level_finished(2, [fine], _padded([q2], 32))
     assert fit.data_points == learnable + int(outside.sum())
     assert fit.q_regions[0].shape == (2, fine.size, 4)  # values at every vertex, goals too
-    assert [f.ndim for f in fit.fits[1]] == [2, 2, 2, 2]
+    assert [f.ndim for f in fit.fits[1][0]] == [2, 2, 2, 2]
 
 
 def test_by_default_the_pseudo_goals_are_data_too(bowl):
@@ -103,7 +136,7 @@ def test_by_default_the_pseudo_goals_are_data_too(bowl):
 
 
 def test_runs_that_stopped_keep_the_fits_of_their_last_pause(bowl):
-    source = GAPolicy(_config(), seeds=[0, 1])
+    source = GAPolicy(_config(ga={"fitness": "press", "corrections": False}), seeds=[0, 1])
     grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
     x = grid.vertices()
     q_a = np.stack([x[:, 0] * (a + 1) for a in range(4)], axis=-1)  # linear: degree 1
@@ -134,14 +167,25 @@ def test_mgap_run_records_genomes_and_stored_numbers(mgap_run):
     for run in data["runs"]:
         total = 0
         for level in run["levels"]:
-            assert len(level["genomes"]) == 4
+            assert len(level["genomes"]) == 4 * len(level["rois"])  # a fit per region
             assert all(len(g) == 7 and set(g) <= {"0", "1"} for g in level["genomes"])
-            numbers = sum(basis.n_parameters(basis.genome_index(g), 2) for g in level["genomes"])
-            assert level["stored_numbers"] == numbers
+            numbers = 0
+            for r, roi in enumerate(level["rois"]):
+                if r in level["kept_tables"]:
+                    numbers += 4 * roi["vertices"]
+                else:
+                    numbers += sum(basis.n_parameters(basis.genome_index(g), 2)
+                                   for g in roi["genomes"])
+            assert level["stored_numbers"] == numbers + 2 * level["corrections"]
             assert level["pairs"] == 4 * sum(r["vertices"] for r in level["rois"])
-            total += numbers
+            assert 0 <= level["greedy_agreement"] <= 1
+            total += level["stored_numbers"]
         assert run["stored_numbers"] == total
-        assert {"final_success_approximation", "final_success_tables"} <= set(run)
+        assert run["pairs"] == run["pairs_multi"]
+        assert run["storage_reduction_percent"] == pytest.approx(
+            100 * (1 - total / run["pairs_multi"]))
+        assert {"final_success_approximation", "final_success_tables", "final_success_fits",
+                "greedy_agreement", "corrections"} <= set(run)
     for region in result.regions:
         assert region.q_approx.shape == region.q.shape
 
@@ -195,9 +239,11 @@ def test_mgap_run_directory_round_trip(mgap_run, tmp_path):
         # the stored coefficients reproduce the approximated values at the region's vertices
         region = level_a.regions[0]
         for a in range(4):
-            predicted = level_a.approximation.fits[1][a].predict(region.grid.vertices())
-            np.testing.assert_allclose(predicted, region.q_approx[1, :, a], rtol=1e-3,
+            predicted = level_a.approximation.fits[1][0][a].predict(region.grid.vertices())
+            np.testing.assert_allclose(predicted, region.q_fits[1, :, a], rtol=1e-3,
                                        atol=1e-3)
+        np.testing.assert_array_equal(level_a.approximation.kept_tables,
+                                      level_b.approximation.kept_tables)
     assert results.summary(loaded)["stored_numbers"] == results.summary(mgap_run)["stored_numbers"]
     text = (path / "report.md").read_text()
     assert "GA level 1" in text and "stored numbers" in text
@@ -249,7 +295,7 @@ def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
     assert data["components"] == ["PC", "AAG", "GA"]
     assert data["final_success"] >= 0.98
     assert data["episodes_used"] < data["episodes_allowed"]
-    assert all(len(level["genomes"]) == 4 for level in data["levels"])
+    assert all(len(level["genomes"]) == 4 * len(level["rois"]) for level in data["levels"])
 
 
 def test_controller_path_is_the_rollout_step_by_step(mgap_run):
