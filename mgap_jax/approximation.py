@@ -119,8 +119,8 @@ def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | N
     result = genetic.run(key, table, config)
     index = int(result.best_index)
     chosen = basis.fit(x, y, index)
-    held_out = raw if fitness == "press" else np.asarray(
-        basis.fitness_table(x, y, fitness="press", **options), np.float64)
+    held_out = (raw[index] if fitness == "press"
+                else float(basis.held_out_mse(x, np.asarray(y)[None, :], index)[0]))
     return Approximation(
         fit=chosen,
         genome=basis.genome_bits(index),
@@ -134,7 +134,7 @@ def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | N
         distance_history=np.asarray(result.distance_history),
         fitness_kind=fitness,
         training_mse=float(chosen.mse),
-        held_out_mse=float(held_out[index]),
+        held_out_mse=float(held_out),
     )
 
 

@@ -510,12 +510,39 @@ def _lsq_press(phi, ys, m_true, score):
     if n < m:
         r = jnp.linalg.qr(phi.T, mode="r")
         u, s, _ = jnp.linalg.svd(r.T)
-    else:
-        q, r = jnp.linalg.qr(phi)
-        ur, s, _ = jnp.linalg.svd(r)
-        u = q @ ur
+        keep = s > eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
+        return score(ys, *_left_out(u * keep[None, :], ys))
+    # the left singular vectors as Q U_R (phi V S^-1 would be cheaper, but it divides the
+    # round-off of phi V by singular values down to the cut-off)
+    q, r = jnp.linalg.qr(phi)
+    ur, s, _ = jnp.linalg.svd(r)
     keep = s > eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
-    return score(ys, *_left_out(u * keep[None, :], ys))
+    return score(ys, *_left_out((q @ ur) * keep[None, :], ys))
+
+
+def _over_prefixes(r, widths, n: int, block_score):
+    """``block_score(m, top, inside, u, s, tol)`` for every prefix width ``m`` in ``widths``,
+    from the SVD of the leading ``m x m`` block of the triangular factor ``r``: one lax.map per
+    group of similar sizes (few compiled SVDs), each block padded with zeros to the group's
+    largest size ``top`` (``inside``: the rows of the block), which adds zero singular values
+    whose vectors meet only the zeroed rows. ``tol`` is numpy's cut-off. Returns
+    (len(widths), ...)."""
+    eps = jnp.finfo(r.dtype).eps
+    sizes = dict(enumerate(widths))
+    out = []
+    for group in _groups(list(sizes), sizes, n, cheap=False, ratio=4.0):
+        top = sizes[group[-1]]
+        rows = jnp.arange(top)
+
+        def one(m, top=top, rows=rows):
+            inside = rows < m
+            block = jnp.where(inside[:, None] & inside[None, :], r[:top, :top], 0.0)
+            u, s, _ = jnp.linalg.svd(block)
+            tol = eps * jnp.maximum(n, m).astype(r.dtype) * s[0]
+            return block_score(m, top, inside, u, s, tol)
+
+        out.append(jax.lax.map(one, jnp.asarray([sizes[i] for i in group], jnp.int32)))
+    return jnp.concatenate(out, axis=0)
 
 
 def _nested_lsq_press(phi, ys, widths, score):
@@ -524,29 +551,18 @@ def _nested_lsq_press(phi, ys, widths, score):
     first ``m`` of ``phi`` when its ``m x m`` block of ``R`` keeps every singular value (the
     usual case, read without forming more); otherwise the kept singular vectors of the block
     rotate them. Returns (len(widths), ...) scores."""
-    n, full = phi.shape
     q, r = jnp.linalg.qr(phi)
-    eps = jnp.finfo(phi.dtype).eps
-    sizes = dict(enumerate(widths))
-    out = []
-    for group in _groups(list(sizes), sizes, n, cheap=False, ratio=4.0):
-        top = sizes[group[-1]]
-        cols = jnp.arange(top)
 
-        def one(m, top=top, cols=cols):
-            inside = cols < m
-            block = jnp.where(inside[:, None] & inside[None, :], r[:top, :top], 0.0)
-            u, s, _ = jnp.linalg.svd(block)
-            keep = (s > eps * jnp.maximum(n, m).astype(phi.dtype) * s[0]) & (cols < m)
-            basis_ = jax.lax.cond(
-                jnp.sum(keep) == m,
-                lambda: q[:, :top] * inside[None, :],
-                lambda: (q[:, :top] @ u) * keep[None, :],
-            )
-            return score(ys, *_left_out(basis_, ys))
+    def block_score(m, top, inside, u, s, tol):
+        keep = (s > tol) & inside
+        basis_ = jax.lax.cond(
+            jnp.sum(keep) == m,
+            lambda: q[:, :top] * inside[None, :],
+            lambda: (q[:, :top] @ u) * keep[None, :],
+        )
+        return score(ys, *_left_out(basis_, ys))
 
-        out.append(jax.lax.map(one, jnp.asarray([sizes[i] for i in group], jnp.int32)))
-    return jnp.concatenate(out, axis=0)
+    return _over_prefixes(r, widths, phi.shape[0], block_score)
 
 
 def _nested_lsq_mse(phi, ys, widths):
@@ -560,30 +576,16 @@ def _nested_lsq_mse(phi, ys, widths):
     n, full = phi.shape
     r = jnp.linalg.qr(jnp.concatenate([phi, ys.T], axis=1), mode="r")
     r12, r22 = r[:full, full:], r[full:, full:]
-    eps = jnp.finfo(phi.dtype).eps
     rest = jnp.sum(r22 * r22, axis=0)
-    sizes = dict(enumerate(widths))
-    out = []
-    # one lax.map per group of similar sizes (few compiled SVDs); a block is padded with zeros
-    # to the group's largest size, which adds zero singular values whose vectors meet only the
-    # zeroed rows of the top right block
-    for group in _groups(list(sizes), sizes, n, cheap=False, ratio=4.0):
-        top = sizes[group[-1]]
-        rows = jnp.arange(top)
 
-        def one(m, top=top, rows=rows):
-            inside = rows < m
-            block = jnp.where(inside[:, None] & inside[None, :], r[:top, :top], 0.0)
-            u, s, _ = jnp.linalg.svd(block)
-            tol = eps * jnp.maximum(n, m).astype(phi.dtype) * s[0]
-            c = u.T @ jnp.where(inside[:, None], r12[:top], 0.0)
-            dropped = jnp.sum(jnp.where((s > tol)[:, None], 0.0, c * c), axis=0)
-            below = jnp.arange(full) >= m
-            tail = jnp.sum(jnp.where(below[:, None], r12 * r12, 0.0), axis=0)
-            return (rest + tail + dropped) / n
+    def block_score(m, top, inside, u, s, tol):
+        c = u.T @ jnp.where(inside[:, None], r12[:top], 0.0)
+        dropped = jnp.sum(jnp.where((s > tol)[:, None], 0.0, c * c), axis=0)
+        below = jnp.arange(full) >= m
+        tail = jnp.sum(jnp.where(below[:, None], r12 * r12, 0.0), axis=0)
+        return (rest + tail + dropped) / n
 
-        out.append(jax.lax.map(one, jnp.asarray([sizes[i] for i in group], jnp.int32)))
-    return jnp.concatenate(out, axis=0)
+    return _over_prefixes(r[:full, :full], widths, n, block_score)
 
 
 # --------------------------------------------------------------------------------------------
@@ -730,7 +732,9 @@ def _tables_impl(x, ys, weights=None, *, max_gene, max_basis, allow_underdetermi
                 b_arr = jnp.asarray(nested, jnp.int32)
                 out = out.at[:, family * N_SIZES + b_arr].set(mse.T)
             bs = [b for b in bs if widths[b] > n]  # the underdetermined ones, if any
-        for group in _groups(bs, widths, n):
+        # the left-out error costs a second pass over every design: split the sizes into
+        # groups of similar widths so that a small design is not padded to the largest
+        for group in _groups(bs, widths, n, cheap=score is None):
             top = max(group)
             width = widths[top]
             b_arr = jnp.asarray(group, jnp.int32)
@@ -1174,6 +1178,26 @@ def _fit_many_impl(x, ys, index: int):
     inv_s = jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)
     coef = (vt.T @ (inv_s[:, None] * (u.T @ ys.T))).T
     return box.lo, box.hi, coef, jnp.mean(resid * resid, axis=1), ys - resid
+
+
+@functools.partial(jax.jit, static_argnames=("index",))
+def _held_out_impl(x, ys, index: int):
+    family, b = divmod(index, N_SIZES)
+    box = _box_of(x)
+    score = _Score("press")
+    if family in _INTERP_FAMILIES:
+        return _interp_errors(ys, box.u(x), b, b + 2, family == SPLINE_INTERP, score)
+    phi = _design(index, box, x)
+    return _lsq_press(phi, ys, phi.shape[1], score)
+
+
+def held_out_mse(x, ys, index) -> jax.Array:
+    """Leave-one-out mean squared error of genome ``index`` on every data set ``ys`` (D, n):
+    (D,), the ``"press"`` entry of :func:`fitness_tables` for that genome alone (``+inf`` where
+    the fit interpolates a point)."""
+    _check_index(index)
+    x, ys = _prepare(x, ys, multi=True)
+    return _held_out_impl(x, ys, int(index))
 
 
 def fit_many(x, ys, index) -> tuple[Fit, jax.Array]:

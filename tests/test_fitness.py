@@ -166,11 +166,13 @@ def _held_out_check(ndim, n, max_gene, seed=0):
 
 
 def _assert_generalizes(rows):
-    for name, what, chosen, best, wide, floor in rows:
-        # the floor: noiseless data fitted to round-off by several genomes (1e-9 of the
-        # function's variance, far below any error that matters)
-        assert chosen <= 10 * best + floor, f"{name}: {what} {chosen:.3g} vs best {best:.3g}"
-        assert not wide, f"{name}: {what} has as many unknowns as points"
+    """Every case at once: the default's MSE on fresh points within 10x of the best (plus a
+    floor: noiseless data fitted to round-off by several genomes, 1e-9 of the function's
+    variance, far below any error that matters), and never a design as wide as the data."""
+    poor = [f"{name}: {what} {chosen:.3g} vs best {best:.3g}"
+            for name, what, chosen, best, wide, floor in rows if chosen > 10 * best + floor]
+    wide = [f"{name}: {what}" for name, what, _, _, is_wide, _ in rows if is_wide]
+    assert not poor and not wide, "; ".join(poor + wide)
 
 
 def _total_degree_columns(t, order, trigonometric):
@@ -204,7 +206,9 @@ def test_the_default_generalizes_in_2d(x64):
                  **_functions(2)}
     rows = []
     for name, f in functions.items():
-        for noise in (0.0, 0.01):
+        # the issue's example with and without noise, the others noiseless (the slow test
+        # below has every function both ways)
+        for noise in (0.0, 0.01) if name.startswith("sin") else (0.0,):
             y = f(x) + noise * np.std(f(x)) * rng.normal(size=200)
             best = np.inf
             for trigonometric in (False, True):

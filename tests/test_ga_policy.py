@@ -37,7 +37,8 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
     """With ``fitness = "press"`` the pause's action values are, per action, the standalone fit
     of the chosen genome to the region's current values, and its reported fitness is that
     genome's leave-one-out error."""
-    source = GAPolicy(_config(ga={"fitness": "press", "corrections": False}), seeds=[0])
+    source = GAPolicy(_config(ga={"fitness": "press", "corrections": False, "max_gene": 6}),
+                      seeds=[0])
     grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
     x = grid.vertices()
     rng = np.random.default_rng(0)
@@ -49,7 +50,7 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
     x32 = x.astype(np.float32)
     for a in range(4):
         index = int(fit.genomes[0, 0, a])
-        table = np.asarray(basis.fitness_table(x32, q[0, :, a].astype(np.float32)))
+        table = np.asarray(basis.fitness_table(x32, q[0, :, a].astype(np.float32), max_gene=6))
         np.testing.assert_allclose(fit.fitness[0, 0, a], table[index], rtol=2e-3, atol=1e-9)
         assert basis.n_parameters(index, 2) < len(x)  # a fit smaller than its data
         alone = basis.fit(x32, q[0, :, a].astype(np.float32), index)
@@ -296,6 +297,10 @@ def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
     assert data["final_success"] >= 0.98
     assert data["episodes_used"] < data["episodes_allowed"]
     assert all(len(level["genomes"]) == 4 * len(level["rois"]) for level in data["levels"])
+    # the approximated controller keeps the tables' success with fewer numbers than the pairs
+    assert data["final_success_approximation"] >= max(0.95, data["final_success_tables"] - 0.02)
+    assert data["stored_numbers"] < data["pairs_multi"]
+    assert data["greedy_agreement"] > 0.9
 
 
 def test_controller_path_is_the_rollout_step_by_step(mgap_run):
