@@ -163,7 +163,7 @@ class GAPolicy:
                 for r, grid in enumerate(regions)
             ]
         else:
-            parts, points, flags = list(own), [], list(judged)
+            parts, flags = list(own), list(judged)
             points = [grid.vertices()[rows[r]] for r, grid in enumerate(regions)]
             finer = list(regions)
             for done in reversed(self.done):  # newest first: covered by all finer levels
