@@ -117,7 +117,8 @@ def fit(x, y, key=None, *, seed: int = 0, max_gene: int = 15, max_basis: int | N
     raw = np.asarray(basis.fitness_table(x, y, fitness=fitness, **options), np.float64)
     table = basis.penalise(raw, x.shape[1], size_penalty=size_penalty, parsimony=parsimony)
     result = genetic.run(key, table, config)
-    index = int(result.best_index)
+    index = int(basis.parsimonious(raw, result.best_index, x.shape[1],
+                                   size_penalty=size_penalty, parsimony=parsimony))
     chosen = basis.fit(x, y, index)
     held_out = (raw[index] if fitness == "press"
                 else float(basis.held_out_mse(x, np.asarray(y)[None, :], index)[0]))

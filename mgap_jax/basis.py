@@ -501,23 +501,40 @@ def _left_out(basis_, ys):
     return fitted, ys - (ys - fitted) / safe[None, :], valid
 
 
+def _interpolant_left_out(u, s, ys, xp=jnp):
+    """Fitted and leave-one-out values of a design of rank ``n`` (it interpolates every point):
+    with ``K = phi phi^T = U S^2 U^T``, the minimum-norm fit on the other ``n - 1`` points
+    predicts point ``i`` as ``y_i - c_i / (K^-1)_ii``, ``c = K^-1 y`` (the kernel-interpolation
+    identity of Rippa 1999), so an interpolant is judged by what it does where it was not
+    fitted, never by its exactness. Always valid: ``K`` is positive definite."""
+    w = 1.0 / (s * s)
+    c = ((u * w[None, :]) @ (u.T @ ys.T)).T
+    d = xp.sum(u * u * w[None, :], axis=1)
+    return ys, ys - c / d[None, :], True
+
+
 def _lsq_press(phi, ys, m_true, score):
     """``score`` (:class:`_Score`) of the fit on the kept column space of ``phi`` (n, m)
-    (numpy's cut-off, as in :func:`_lsq_mse`); a design of rank ``n`` interpolates every point
-    and gets ``+inf``."""
+    (numpy's cut-off, as in :func:`_lsq_mse`); a design of rank ``n`` (it interpolates every
+    point) is scored by its exact leave-one-out values (:func:`_interpolant_left_out`)."""
     n, m = phi.shape
     eps = jnp.finfo(phi.dtype).eps
     if n < m:
         r = jnp.linalg.qr(phi.T, mode="r")
         u, s, _ = jnp.linalg.svd(r.T)
-        keep = s > eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
-        return score(ys, *_left_out(u * keep[None, :], ys))
-    # the left singular vectors as Q U_R (phi V S^-1 would be cheaper, but it divides the
-    # round-off of phi V by singular values down to the cut-off)
-    q, r = jnp.linalg.qr(phi)
-    ur, s, _ = jnp.linalg.svd(r)
+    else:
+        # the left singular vectors as Q U_R (phi V S^-1 would be cheaper, but it divides the
+        # round-off of phi V by singular values down to the cut-off)
+        q, r = jnp.linalg.qr(phi)
+        ur, s, _ = jnp.linalg.svd(r)
+        u = q @ ur
     keep = s > eps * jnp.maximum(n, m_true).astype(phi.dtype) * s[0]
-    return score(ys, *_left_out((q @ ur) * keep[None, :], ys))
+    if u.shape[1] < n:
+        return score(ys, *_left_out(u * keep[None, :], ys))
+    return jax.lax.cond(
+        jnp.all(keep),
+        lambda: score(ys, *_interpolant_left_out(u, s, ys)),
+        lambda: score(ys, *_left_out(u * keep[None, :], ys)))
 
 
 def _over_prefixes(r, widths, n: int, block_score):
@@ -721,7 +738,7 @@ def _tables_impl(x, ys, weights=None, *, max_gene, max_basis, allow_underdetermi
             else:
                 codes, family_tags = _trig_codes(ndim, max(bs))
                 family_cols = _trig_columns(t, max(bs), codes)
-            nested = [b for b in bs if widths[b] <= n]
+            nested = [b for b in bs if widths[b] < n]  # n columns may interpolate: below
             if nested:
                 width = widths[max(nested)]
                 sizes = [widths[b] for b in nested]
@@ -731,7 +748,7 @@ def _tables_impl(x, ys, weights=None, *, max_gene, max_basis, allow_underdetermi
                     mse = _nested_lsq_press(family_cols[:, :width], ys, sizes, score)
                 b_arr = jnp.asarray(nested, jnp.int32)
                 out = out.at[:, family * N_SIZES + b_arr].set(mse.T)
-            bs = [b for b in bs if widths[b] > n]  # the underdetermined ones, if any
+            bs = [b for b in bs if widths[b] >= n]  # square or underdetermined, if any
         # the left-out error costs a second pass over every design: split the sizes into
         # groups of similar widths so that a small design is not padded to the largest
         for group in _groups(bs, widths, n, cheap=score is None):
@@ -825,7 +842,8 @@ def penalise(table, ndim: int, *, size_penalty: float = 0.0, parsimony: float = 
     (Ch. XII, items 5-6: prefer the lower order that is as good or only marginally worse) makes
     every genome within ``(1 + parsimony)`` of the row's best fitness as good as the best, less
     a tie-break of at most 1e-3 of it that favours fewer stored numbers: the GA's optimum is then
-    the smallest genome within the tolerance. Genomes outside it keep their order."""
+    the smallest genome within the tolerance. Genomes outside it keep their order. The GA may
+    stop on another member of the band; :func:`parsimonious` then takes the smallest."""
     table = jnp.asarray(table)
     params = jnp.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], table.dtype)
     if size_penalty:
@@ -837,6 +855,29 @@ def penalise(table, ndim: int, *, size_penalty: float = 0.0, parsimony: float = 
         tied = floor + scale * 1e-3 * params / jnp.max(params)
         table = jnp.where(jnp.isfinite(table) & (table <= floor), tied, table)
     return table
+
+
+def parsimonious(table, found, ndim: int, *, size_penalty: float = 0.0,
+                 parsimony: float = 0.0) -> np.ndarray:
+    """Parsimony's choice (Ch. XII, items 5-6) after the GA: among the genomes whose fitness
+    (``table`` (..., 128), raw, plus ``size_penalty`` per stored number) is within
+    ``(1 + parsimony)`` of the genome the GA ``found`` (...), the one storing the fewest numbers
+    (:func:`n_parameters`; then the lower fitness, then the lower index). The GA searches,
+    this step trims: its result does not depend on whether the GA's population happened to
+    meet the smallest genome of the tolerance. ``parsimony = 0`` returns ``found``."""
+    found = np.asarray(found, np.int64)
+    if not parsimony:
+        return found
+    table = np.asarray(table, np.float64)
+    params = np.asarray([n_parameters(g, ndim) for g in range(N_GENOMES)], np.float64)
+    values = table + float(size_penalty) * params if size_penalty else table
+    reference = np.take_along_axis(values, found[..., None], axis=-1)
+    band = np.isfinite(values) & (values <= reference * (1.0 + float(parsimony)))
+    band |= np.arange(N_GENOMES) == found[..., None]  # the GA's own (even when infinite)
+    # the fewest numbers, then the lower fitness: a lexicographic key, lowest index on ties
+    order = np.lexsort((values, np.broadcast_to(params, values.shape)), axis=-1)
+    ranked = np.take_along_axis(band, order, axis=-1)
+    return np.take_along_axis(order, np.argmax(ranked, axis=-1)[..., None], axis=-1)[..., 0]
 
 
 @functools.partial(jax.jit, static_argnames=("family", "width"))
@@ -859,12 +900,13 @@ class FitnessPlan:
     the host) and keeps an orthonormal basis ``U`` of the kept column space; a batch of data
     sets then costs one matrix product: ``mse = (|y|^2 - |U^T y|^2) / n``, in float64, where the
     difference loses about ``1e-16 |y|^2``. Where the kept columns span every point (rank
-    ``n``) the genome fits any data exactly and gets 0; where the rank ``r`` of a wide design
-    (more columns than points) falls short of ``n``, the ``n - r`` dropped singular vectors are
-    kept instead (``mse = |W^T y|^2 / n``). The nested families (polynomial and trigonometric
-    sizes up to ``n`` columns) share one ``Q``: each size of full rank reads a prefix sum of
-    ``|Q^T y|^2``. The interpolation families have nothing to factorise and are computed as in
-    :func:`fitness_tables`.
+    ``n``) the genome fits any data exactly and gets 0 (``"mse"``), or its exact left-out
+    values from ``K^-1 = U S^-2 U^T`` (:func:`_interpolant_left_out`; one more product); where
+    the rank ``r`` of a wide design (more columns than points) falls short of ``n``, the
+    ``n - r`` dropped singular vectors are kept instead (``mse = |W^T y|^2 / n``). The nested
+    families (polynomial and trigonometric sizes up to ``n`` columns) share one ``Q``: each
+    size of full rank reads a prefix sum of ``|Q^T y|^2``. The interpolation families have
+    nothing to factorise and are computed as in :func:`fitness_tables`.
 
     A pause of the GA with the same points (every pause of a level) then costs a fraction of a
     second instead of the factorisations. Build it with :meth:`build`, which returns ``None``
@@ -891,7 +933,7 @@ class FitnessPlan:
         self._prefix: list[tuple[np.ndarray, list[tuple[int, int]]]] = []
         self._span: list[tuple[int, np.ndarray]] = []
         self._complement: list[tuple[int, np.ndarray]] = []
-        self._exact: list[int] = []
+        self._exact: list[tuple[int, np.ndarray | None]] = []
         self._factorise(max_bytes)
         if self.fits_budget:
             self._join()
@@ -941,7 +983,7 @@ class FitnessPlan:
         for family in _LSQ_FAMILIES:
             bs = self._feasible(family)
             if family in (POLYNOMIAL, TRIGONOMETRIC):
-                nested = [b for b in bs if n_basis(family * N_SIZES + b, self.ndim) <= n]
+                nested = [b for b in bs if n_basis(family * N_SIZES + b, self.ndim) < n]
                 if nested:
                     q, r = np.linalg.qr(design(family * N_SIZES + max(nested)))
                     if not spend(q):
@@ -966,6 +1008,15 @@ class FitnessPlan:
                 if m <= n:
                     q, r = np.linalg.qr(phi)
                     if keep_of(np.linalg.svd(r, compute_uv=False), m).all():
+                        if m == n:  # square and of full rank: an interpolant
+                            u, s, _ = np.linalg.svd(r)
+                            u = q @ u
+                            inverse = (None if self.fitness == "mse"
+                                       else (u / (s * s)[None, :]) @ u.T)
+                            if inverse is not None and not spend(inverse):
+                                return
+                            self._exact.append((index, inverse))
+                            continue
                         basis_ = q
                     else:
                         u, s, _ = np.linalg.svd(r)
@@ -980,8 +1031,11 @@ class FitnessPlan:
                     else:  # phi = R^T Q^T: its left singular vectors are those of R^T (n, n)
                         u, s, _ = np.linalg.svd(np.linalg.qr(phi.T, mode="r").T)
                     keep = keep_of(s, m)
-                    if keep.all():
-                        self._exact.append(index)
+                    if keep.all():  # an interpolant: K^-1 = U S^-2 U^T for its left-out values
+                        inverse = None if self.fitness == "mse" else (u / (s * s)[None, :]) @ u.T
+                        if inverse is not None and not spend(inverse):
+                            return
+                        self._exact.append((index, inverse))
                         continue
                     dropped = u[:, ~keep]
                     if not spend(dropped):
@@ -1040,7 +1094,7 @@ class FitnessPlan:
         if self._w_index:
             table[:, self._w_index] = segment_sums(self._w, self._w_segment,
                                                    len(self._w_index))
-        table[:, self._exact] = 0.0
+        table[:, [index for index, _ in self._exact]] = 0.0
         lsq = self._lsq_indices()
         table[:, lsq] = np.maximum(table[:, lsq], 0.0) / self.n
         return table
@@ -1077,7 +1131,9 @@ class FitnessPlan:
                     put(index, projected, 1.0 - squares)
                 else:  # the projection onto the dropped vectors is the residual
                     put(index, y - projected, squares)
-        table[:, self._exact] = np.inf
+        for index, inverse in self._exact:  # c_i / (K^-1)_ii: :func:`_interpolant_left_out`
+            left_out = y - (y @ inverse) / np.diag(inverse)[None, :]
+            table[:, index] = score(y, y, left_out, True, weights, xp=np)
         return table
 
 

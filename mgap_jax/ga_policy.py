@@ -252,7 +252,9 @@ class GAPolicy:
             result = genetic.run_many(keys, tables, self.ga_config)
         except ValueError as error:
             raise ConfigError(f"ga: {error}") from None
-        best = np.asarray(result.best_index).reshape(n_runs, n_groups, per_set)
+        best = basis.parsimonious(raw, np.asarray(result.best_index).reshape(
+            n_runs, n_groups, per_set), data[0][0].shape[1], size_penalty=ga.size_penalty,
+            parsimony=ga.parsimony)
         fitness = np.take_along_axis(raw, best[..., None], axis=-1)[..., 0]
         best = np.broadcast_to(best, (n_runs, n_groups, n_actions)).copy()
         fitness = np.broadcast_to(fitness, best.shape).copy()

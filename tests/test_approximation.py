@@ -44,7 +44,10 @@ def test_bad_data_files_are_one_line_errors(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("case", ["quadratic", "rosenbrock"])
+@pytest.mark.parametrize("case", [
+    "quadratic",
+    # about 2.5 minutes (1,681 points); `mgap reproduce --quick` fits the same data in CI
+    pytest.param("rosenbrock", marks=pytest.mark.slow)])
 def test_with_noise_the_best_fitness_is_the_noise_variance(case, x64):
     # Ch. IV.C with N(0, 0.001) noise: no family can fit the noise, so the best mean squared
     # error lies near its variance, 1e-6 (the range: 0.5e-6 to 2e-6).

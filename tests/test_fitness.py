@@ -76,18 +76,43 @@ def test_the_plan_gives_the_compiled_tables(x64):
         np.testing.assert_allclose(got[finite], want[finite], rtol=1e-6, atol=1e-12)
 
 
-def test_interpolants_get_no_finite_held_out_error(x64):
-    """As many unknowns as points: exact on the data, so left out nothing predicts a point."""
+def _loo_min_norm(phi, y):
+    """Leave-one-out MSE by n refits of the minimum-norm least-squares fit (numpy's lstsq on
+    the other n - 1 rows of the design ``phi``), for a design as wide as the data or wider."""
+    errors = []
+    for i in range(len(y)):
+        rest = np.arange(len(y)) != i
+        coef = np.linalg.lstsq(phi[rest], y[rest], rcond=None)[0]
+        errors.append(y[i] - phi[i] @ coef)
+    return float(np.mean(np.square(errors)))
+
+
+def test_interpolants_are_judged_by_their_left_out_points(x64):
+    """As many unknowns as points: exact on the data (Eq. 4.8 would call them perfect), so
+    their fitness is the minimum-norm fit's error on each point refitted without it (n numpy
+    refits), never 0; and the issue's poor interpolant loses to a fit that generalizes."""
     rng = np.random.default_rng(3)
-    x = rng.uniform(-1, 1, 10)
-    y = rng.normal(size=10)
+    x = np.sort(rng.uniform(-1, 1, 12))
+    y = np.sin(2 * x) + 0.01 * rng.normal(size=12)
     press = np.asarray(B.fitness_table(x[:, None], y, fitness="press"))
     mse = np.asarray(B.fitness_table(x[:, None], y, fitness="mse"))
-    least_squares = np.array([g // 16 not in (2, 3) for g in range(128)])
-    exact = least_squares & (mse < 1e-20)  # Eq. 4.8 would call them perfect
-    assert exact.sum() >= 10
-    assert np.isinf(press[exact]).all()
-    assert np.isfinite(press[least_squares & (mse > 1e-6)]).any()
+    plan = np.asarray(B.FitnessPlan(x[:, None], fitness="press").tables(y[None, :]))[0]
+    box = B._box_of(x[:, None])
+    checked = 0
+    for index in range(128):
+        if index // 16 in (2, 3) or not np.isfinite(mse[index]) or mse[index] > 1e-20:
+            continue
+        phi = np.asarray(B._design_of(index, box.lo, box.hi, x[:, None]), np.float64)
+        if np.linalg.matrix_rank(phi) < len(x):
+            continue
+        want = _loo_min_norm(phi, y)
+        np.testing.assert_allclose(press[index], want, rtol=1e-6)
+        np.testing.assert_allclose(plan[index], want, rtol=1e-6)
+        assert press[index] > 1e-6  # left out, the noise and the wiggles show
+        checked += 1
+    assert checked >= 10
+    best = int(np.argmin(press))
+    assert B.n_basis(best, 1) < len(x)  # here a smaller fit predicts the left-out points best
 
 
 def test_policy_fitness_counts_the_greedy_actions_kept(x64):
@@ -119,6 +144,24 @@ def test_parsimony_takes_the_smallest_genome_within_the_tolerance():
     assert int(np.argmin(chosen)) == _index(0, 5)
     assert int(np.argmin(np.asarray(B.penalise(raw, 2)))) == _index(0, 9)
     assert chosen[_index(0, 3)] == 1.20  # outside the band, unchanged
+
+
+def test_parsimony_after_the_ga_does_not_depend_on_what_the_ga_met():
+    """Whatever member of the band the GA found, the choice is the band's smallest genome (a
+    plain search here: the fewest stored numbers, then the lower fitness); outside the band
+    nothing changes, and without parsimony the GA's genome stands."""
+    rng = np.random.default_rng(5)
+    raw = np.where(rng.random((6, 128)) < 0.7, rng.uniform(1.0, 3.0, (6, 128)), np.inf)
+    found = np.array([int(np.nanargmin(np.where(np.isfinite(r), r, np.nan))) for r in raw])
+    found[1] = int(np.flatnonzero(np.isfinite(raw[1]))[0])  # a GA that stopped short
+    params = np.array([B.n_parameters(g, 3) for g in range(128)])
+    got = B.parsimonious(raw, found, 3, parsimony=0.1)
+    for row in range(6):
+        band = [g for g in range(128) if raw[row, g] <= 1.1 * raw[row, found[row]]]
+        want = min(band, key=lambda g: (params[g], raw[row, g], g))
+        assert got[row] == want
+        assert params[got[row]] <= params[found[row]]
+    assert np.array_equal(B.parsimonious(raw, found, 3), found)
 
 
 # ------------------------------------------------------------------------------ held out
@@ -168,11 +211,11 @@ def _held_out_check(ndim, n, max_gene, seed=0):
 def _assert_generalizes(rows):
     """Every case at once: the default's MSE on fresh points within 10x of the best (plus a
     floor: noiseless data fitted to round-off by several genomes, 1e-9 of the function's
-    variance, far below any error that matters), and never a design as wide as the data."""
-    poor = [f"{name}: {what} {chosen:.3g} vs best {best:.3g}"
+    variance, far below any error that matters). A design as wide as the data may be chosen
+    only where it predicts fresh points that well (an interpolant poor off the data fails)."""
+    poor = [f"{name}: {what}{' (an interpolant)' if wide else ''} {chosen:.3g} vs best {best:.3g}"
             for name, what, chosen, best, wide, floor in rows if chosen > 10 * best + floor]
-    wide = [f"{name}: {what}" for name, what, _, _, is_wide, _ in rows if is_wide]
-    assert not poor and not wide, "; ".join(poor + wide)
+    assert not poor, "; ".join(poor)
 
 
 def _total_degree_columns(t, order, trigonometric):
@@ -227,16 +270,9 @@ def test_the_default_generalizes_in_2d(x64):
     _assert_generalizes(rows)
 
 
-_MISSED = pytest.mark.xfail(strict=True, reason=(
-    "issue 17, open: the default's choice is 11-54x the best MSE on fresh points on some of these "
-    "data sets (1-D: Rosenbrock with noise; 3-D, 4-D: noiseless sines and bump), where a smaller "
-    "genome lies within parsimony's 5 % of the best leave-one-out error"))
-
-
 @pytest.mark.slow  # about 10 minutes: every genome fitted on 1-4-D data sets of 50-2,000 points
 @pytest.mark.parametrize("ndim,n,max_gene", [
-    pytest.param(1, 50, 15, marks=_MISSED), (1, 2000, 15), (2, 600, 15),
-    pytest.param(3, 400, 8, marks=_MISSED), pytest.param(4, 800, 6, marks=_MISSED)])
+    (1, 50, 15), (1, 2000, 15), (2, 600, 15), (3, 400, 8), (4, 800, 6)])
 def test_the_default_generalizes_in_1_to_4_dimensions(x64, ndim, n, max_gene):
     _assert_generalizes(_held_out_check(ndim, n, max_gene))
 
