@@ -16,15 +16,23 @@ factor, SPEC 3); every band condition shrinks by the same factor.
 A level's coefficient table is computed once for all its vertices (one batched call) and cached
 on disk under ``$XDG_CACHE_HOME/mgap-jax/airfoil`` (default ``~/.cache``), keyed by the points,
 the fixed parameters, the panel count and the trailing edge, so that a rerun does not recompute
-it (``cache = false`` turns this off). Cache files are written atomically.
+it (``cache = false`` turns this off). Cache files are written atomically (a temporary file
+renamed over the entry), and each entry records what it is for: the shape and a SHA-256 of the
+points, a SHA-256 of the cache key and one of the table itself. An entry is used only when all
+of them match and every coefficient has one finite value per point; anything else (a damaged or
+truncated file, a directory in its place, an entry of an older version, the table of other
+points) is discarded and recomputed with one :class:`CacheWarning` naming the file.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
+import stat
 import tempfile
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +51,14 @@ LIMITS = {"thickness": (10.0, 18.0), "camber": (0.0, 5.0), "location": (0.2, 0.8
           "alpha": (-5.0, 5.0)}
 COEFFICIENTS = ("cl", "cd", "cm_le", "cm_c4")
 _CACHE_VERSION = 2  # bump when the panel method's numbers change (2: panel2d one-RHS solve)
+#: The layout of a cache entry's record (``__entry__``, :meth:`TableProblem._record`).
+_ENTRY_FORMAT = 1
+_RECORD = "__entry__"
+
+
+class CacheWarning(UserWarning):
+    """A table cache entry was discarded (damaged, unverifiable or not the table it is filed
+    for) and the table recomputed."""
 
 _CONDITION = re.compile(
     r"^\s*(?P<name>[A-Za-z_0-9]+)\s*(?P<op>>=|<=|=)\s*(?P<value>[-+0-9.eE]+|max|min)"
@@ -251,20 +267,128 @@ class TableProblem(GridProblem):
         """What besides the points decides the table (each subclass's model settings)."""
         raise NotImplementedError(f"{type(self).__name__} defines no _cache_key")
 
+    def _memory(self, n_points: int) -> tuple[float, str, str] | None:
+        """``(bytes, key, what)``: the estimate of the largest arrays :meth:`_compute` holds for
+        ``n_points`` points, checked against :func:`mgap_jax.limits.check` before computing;
+        ``None``: no estimate."""
+        return None
+
+    def _nonfinite_allowed(self, table: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Where the computation itself gives a non-finite coefficient (``{name: mask}``; e.g.
+        a ratio whose denominator is zero); everywhere else a table must be finite."""
+        return {}
+
     def coefficients(self, points: np.ndarray) -> dict[str, np.ndarray]:
-        """The coefficient table at ``points`` (cached on disk per table)."""
+        """The coefficient table at ``points`` (cached on disk per table, each entry verified
+        against the points, the cache key and its own checksum before it is used)."""
         points = np.asarray(points, np.float64).reshape(-1, len(self.state_names))
         path = self._cache_path(points) if self.config.cache else None
-        if path is not None and path.is_file():
-            try:
-                with np.load(path) as stored:
-                    return {k: stored[k] for k in self.COEFFICIENTS}
-            except (OSError, ValueError, KeyError):
-                pass  # a damaged cache entry is recomputed
-        table = self._compute(points)
+        record = self._record(points) if path is not None else None
         if path is not None:
-            _save_atomically(path, table)
+            table, problem = self._read_entry(path, points, record)
+            if table is not None:
+                return table
+            if problem is not None:  # discard the entry: a file goes, an empty folder too
+                free = _discard(path)
+                warnings.warn(
+                    f"table cache entry {path}: {problem}; discarded and recomputed"
+                    + ("" if free else " (it cannot be removed: the new table is not cached)"),
+                    CacheWarning, stacklevel=2)
+                if not free:
+                    path = None
+        estimate = self._memory(len(points))
+        if estimate is not None:
+            from mgap_jax import limits
+
+            limits.check(*estimate)
+        table = self._compute(points)
+        if path is not None and self._table_problem(table, len(points)) is None:
+            _save_atomically(path, table, {**record, "table_sha256": self._table_digest(table)})
         return table
+
+    # ------------------------------------------------------------------ the cache
+
+    def _record(self, points: np.ndarray) -> dict[str, Any]:
+        """What an entry for ``points`` is for (stored with it, compared on load)."""
+        return {"format": _ENTRY_FORMAT, "problem": self.CACHE,
+                "cache_version": self.CACHE_VERSION,
+                "key_sha256": hashlib.sha256(repr(self._cache_key()).encode()).hexdigest(),
+                "points_shape": list(points.shape),
+                "points_sha256": hashlib.sha256(
+                    np.ascontiguousarray(points, np.float64).tobytes()).hexdigest(),
+                "coefficients": list(self.COEFFICIENTS)}
+
+    def _table_digest(self, table: Mapping[str, np.ndarray]) -> str:
+        """SHA-256 of the coefficient arrays: names, shapes and float64 bytes, in order."""
+        digest = hashlib.sha256()
+        for name in self.COEFFICIENTS:
+            values = np.ascontiguousarray(table[name], np.float64)
+            digest.update(f"{name}:{values.shape}:".encode())
+            digest.update(values.tobytes())
+        return digest.hexdigest()
+
+    def _table_problem(self, table: Mapping[str, np.ndarray], n: int) -> str | None:
+        """Why ``table`` is not a table of ``n`` points (``None``: it is)."""
+        allowed = self._nonfinite_allowed(table)
+        for name in self.COEFFICIENTS:
+            values = table[name]
+            if values.dtype.kind != "f" or values.shape != (n,):
+                return (f"{name} holds {values.dtype} values of shape {values.shape}, not one "
+                        f"number per point ({n} points)")
+            bad = ~np.isfinite(values)
+            if name in allowed:
+                bad &= ~np.asarray(allowed[name], bool)
+            if bad.any():
+                return f"{name} has {int(bad.sum())} non-finite values"
+        return None
+
+    def _read_entry(self, path: Path, points: np.ndarray, record: Mapping[str, Any]
+                    ) -> tuple[dict[str, np.ndarray] | None, str | None]:
+        """``(table, None)``: a verified entry; ``(None, None)``: none; ``(None, why)``: an entry
+        that cannot be used."""
+        try:
+            mode = path.stat().st_mode
+        except FileNotFoundError:
+            return None, None
+        except OSError as error:
+            return None, f"cannot be read ({type(error).__name__}: {error})"
+        if stat.S_ISDIR(mode):
+            return None, "a directory stands in place of the file"
+        if not stat.S_ISREG(mode):
+            return None, "not a regular file"
+        try:
+            stored = np.load(path, allow_pickle=False)
+            if not isinstance(stored, np.lib.npyio.NpzFile):
+                return None, "not an .npz archive"
+            with stored:
+                if _RECORD not in stored.files:
+                    return None, ("it has no record of its points and no checksum (an older "
+                                  "version's entry), so it cannot be verified")
+                found = json.loads(str(stored[_RECORD][()]))
+                missing = [k for k in self.COEFFICIENTS if k not in stored.files]
+                if missing:
+                    return None, f"it lacks {', '.join(missing)}"
+                table = {k: np.asarray(stored[k]) for k in self.COEFFICIENTS}
+        except Exception as error:  # noqa: BLE001 - any damage (BadZipFile, EOFError, ...)
+            text = str(error).splitlines()[0] if str(error) else ""
+            return None, f"damaged ({type(error).__name__}{': ' + text if text else ''})"
+        if not isinstance(found, dict):
+            return None, "its record is not a record"
+        for name, what in (("format", "the entry format"), ("problem", "the problem"),
+                           ("cache_version", "the cache version"),
+                           ("key_sha256", "the cache key's checksum (other settings)"),
+                           ("points_shape", "the points' shape"),
+                           ("points_sha256", "the points' checksum (other points)"),
+                           ("coefficients", "the coefficient names")):
+            if found.get(name) != record[name]:
+                return None, (f"{what} differs: {found.get(name)!r} stored, {record[name]!r} "
+                              "expected")
+        problem = self._table_problem(table, len(points))
+        if problem is not None:
+            return None, problem
+        if found.get("table_sha256") != self._table_digest(table):
+            return None, "the table's checksum does not match its values"
+        return table, None
 
     def features(self, points: np.ndarray) -> dict[str, np.ndarray]:
         table = self.coefficients(points)
@@ -323,6 +447,18 @@ class AirfoilProblem(TableProblem):
         )
         return {k: np.asarray(_field(result, k), np.float64) for k in COEFFICIENTS}
 
+    def _memory(self, n_points: int) -> tuple[float, str, str]:
+        import jax
+
+        from . import panel2d
+
+        itemsize = 8 if jax.config.jax_enable_x64 else 4  # the table's dtype follows JAX's
+        estimate = panel2d.memory_bytes(self.config.n_panels, n_points, itemsize=itemsize,
+                                        devices=len(jax.local_devices()))
+        return (estimate, "problem.n_panels",
+                f"the panel method's table of {n_points} sections of "
+                f"{self.config.n_panels} panels")
+
     def _cache_key(self) -> tuple:
         return (self.state_names, self.config.n_panels, self.config.closed_te,
                 [getattr(self.config, s) for s in STATES if s not in self.state_names])
@@ -338,16 +474,39 @@ def _field(result, name: str):
     return result[name] if isinstance(result, Mapping) else getattr(result, name)
 
 
-def _save_atomically(path: Path, table: dict[str, np.ndarray]) -> None:
+def _discard(path: Path) -> bool:
+    """Remove a cache entry that cannot be used (a file, a link, or an empty directory); whether
+    its place is free now (a directory with files in it is left as it is)."""
+    try:
+        if path.is_dir() and not path.is_symlink():
+            path.rmdir()
+        else:
+            path.unlink()
+    except FileNotFoundError:
+        pass
+    except OSError:
+        return False
+    return True
+
+
+def _save_atomically(path: Path, table: Mapping[str, np.ndarray], record: Mapping[str, Any]
+                     ) -> None:
+    """Write the entry to a temporary file in the cache folder and rename it over ``path``: a
+    reader sees the old entry or the new one, never a part (a kill leaves at most a hidden
+    ``.tmp`` file). An unwritable cache only costs a recomputation."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+        fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
     except OSError:
-        return  # an unwritable cache only costs a recomputation
+        return
     try:
         with os.fdopen(fd, "wb") as stream:
-            np.savez(stream, **table)
+            np.savez(stream, **table, **{_RECORD: np.array(json.dumps(record))})
+            stream.flush()
+            os.fsync(stream.fileno())
         os.replace(temporary, path)
+    except OSError:
+        Path(temporary).unlink(missing_ok=True)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise

@@ -149,6 +149,7 @@ __all__ = [
     "Coefficients",
     "coefficients",
     "influence_matrix",
+    "memory_bytes",
     "solve",
 ]
 
@@ -789,6 +790,26 @@ def _group(solver: str, size: int) -> int:
     if solver not in SOLVERS:
         raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
     return math.gcd(size, _GROUP) if solver == "refine" and size > 1 else 0
+
+
+def memory_bytes(n_panels: int, sections: int = 1, *, angles: int = 1, chunk: int = 128,
+                 itemsize: int = 8, devices: int = 1) -> float:
+    """An estimate of the peak memory of :func:`coefficients` for ``sections`` sections of
+    ``n_panels`` panels (``angles`` angles each), before anything is allocated.
+
+    A compiled chunk of ``C`` sections (:func:`_chunk_size`: at least 8, the padding of a small
+    batch) holds two dense ``(n, n)`` matrices per section, the influence matrix and the
+    solve's working copy (the direct solve's LU factors, or the refinement's residual
+    products), and one per group of the refinement (the group's inverse): ``(2 C + 1) n^2``
+    numbers of ``itemsize`` bytes, for each chunk running at once (one per device). XLA's own
+    memory analysis of the compiled core gave 2.14 matrices per section at ``C = 8``, 200 to
+    800 panels, float64 (``(2 C + 1) / C = 2.125``); ``--panels 20000`` asked XLA for 54 GB,
+    this gives 54.4 GB. The vectors (``O(C n)``) are left out.
+    """
+    n = int(n_panels)
+    size = _chunk_size(int(chunk), max(int(sections), 1), max(int(angles), 1), n)
+    running = min(math.ceil(max(int(sections), 1) / size), max(int(devices), 1))
+    return float(running * (2 * size + 1) * n * n * int(itemsize))
 
 
 def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike = 0.4,

@@ -211,6 +211,7 @@ __all__ = [
     "Coefficients",
     "coefficients",
     "influence",
+    "memory_bytes",
     "solve",
 ]
 
@@ -1201,6 +1202,26 @@ def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
     direct = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver="direct")
     return _run(core, direct, (flat_nodes, *flat[:3], fraction), _chunk_size(chunk, total),
                 shape, devices)
+
+
+def memory_bytes(n_chord: int, n_span: int, configurations: int = 1, *, chunk: int = 32,
+                 itemsize: int = 8, devices: int = 1) -> float:
+    """An estimate of the peak memory of :func:`coefficients` for ``configurations`` wings of
+    the ``n_chord x n_span`` mesh (``N = 2 n_chord n_span + n_chord`` panels, the tip cap
+    included), before anything is allocated.
+
+    A compiled chunk of ``C`` configurations (:func:`_chunk_size`: at least 8, the padding of a
+    small batch) holds about 4.5 dense ``(N, N)`` matrices per configuration: the doublet
+    matrix, the moment matrix of the chordwise reconstruction, the assembled system and XLA's
+    work copies while they are combined. XLA's own memory analysis of the compiled core gave
+    9.1, 5.3 and 4.9 matrices per configuration at 110, 420 and 840 panels (``C = 8``,
+    float64; the vectors' share falls with ``N``); ``--n-chord 5000`` asked XLA for 3.1 TB,
+    this gives 3.2 TB. Times the chunks running at once (one per device).
+    """
+    n = 2 * int(n_chord) * int(n_span) + int(n_chord)
+    size = _chunk_size(int(chunk), max(int(configurations), 1))
+    running = min(math.ceil(max(int(configurations), 1) / size), max(int(devices), 1))
+    return float(running * 4.5 * size * n * n * int(itemsize))
 
 
 def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,

@@ -42,6 +42,9 @@ LIMITS = {"span": (5.0, 12.0), "root_chord": (2.0, 4.0), "tip_chord": (0.5, 2.0)
 COEFFICIENTS = ("CL", "CDi", "CD_pressure", "CL_CD", "Cm")
 #: The panel method's default mesh: panels per surface chordwise, strips on the half span.
 DEFAULT_MESH = (20, 10)
+#: The finest mesh a config takes: twice the finest of the convergence study
+#: (benchmarks/panel3d_convergence.py, 80 x 40); the smallest is :func:`wingmesh.validate`'s.
+MAX_MESH = (160, 80)
 _CACHE_VERSION = 2  # bump when the panel method's numbers change
 
 
@@ -87,8 +90,14 @@ class WingConfig:
         default="gradient",
         metadata=check(lambda v: v in ("gradient", "sparse"), '"gradient" or "sparse"'),
     )
-    n_chord: int | None = None
-    n_span: int | None = None
+    n_chord: int | None = field(
+        default=None, metadata=check(lambda v: v is None or v <= MAX_MESH[0],
+                                     f"at most {MAX_MESH[0]} panels per surface")
+    )
+    n_span: int | None = field(
+        default=None, metadata=check(lambda v: v is None or v <= MAX_MESH[1],
+                                     f"at most {MAX_MESH[1]} strips on the half span")
+    )
     cache: bool = True
 
 
@@ -130,6 +139,24 @@ class WingProblem(TableProblem):
         )
         return {k: np.asarray(getattr(result, k), np.float64).reshape(-1)
                 for k in COEFFICIENTS}
+
+    def _memory(self, n_points: int) -> tuple[float, str, str]:
+        import jax
+
+        from . import panel3d
+
+        itemsize = 8 if jax.config.jax_enable_x64 else 4  # the table's dtype follows JAX's
+        estimate = panel3d.memory_bytes(self.n_chord, self.n_span, n_points, itemsize=itemsize,
+                                        devices=len(jax.local_devices()))
+        # the key that makes the mesh large: the one furthest above its default
+        key = ("problem.n_span" if self.n_span * DEFAULT_MESH[0] > self.n_chord * DEFAULT_MESH[1]
+               else "problem.n_chord")
+        return (estimate, key,
+                f"the panel method's table of {n_points} wings of "
+                f"{self.n_chord} x {self.n_span} panels")
+
+    def _nonfinite_allowed(self, table: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {"CL_CD": np.asarray(table["CDi"]) == 0}  # CL / CDi: 0/0 or x/0
 
     def _cache_key(self) -> tuple:
         c = self.config

@@ -1,14 +1,17 @@
 """The ``mgap`` command: run presets or config files, list them, redraw a run's figures.
 
 Errors in what the user gave (a config key, a preset name, an output directory) are reported in
-one line naming the problem, with exit status 2 and no traceback.
+one line naming the problem, with exit status 2 and no traceback. Before any work the output
+paths are probed for writability and a run's memory is estimated (:mod:`mgap_jax.limits`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from mgap_jax import float64
@@ -57,10 +60,43 @@ def _default_out(name: str) -> Path:
     return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def _run(args) -> int:
-    from mgap_jax import driver, presets, report, results
+def _resolve(name_or_path: str):
+    """The configuration of a preset name or a TOML path (a directory is refused by name)."""
+    from mgap_jax import presets
+    from mgap_jax.config import ConfigError
 
-    config = presets.resolve(args.config)
+    if Path(name_or_path).is_dir():
+        raise ConfigError(f"config: {name_or_path} is a directory (expected a preset name or a "
+                          "TOML file)")
+    return presets.resolve(name_or_path)
+
+
+def _check_flag(value, flag: str, *, lo=None, hi=None, integer: bool = False) -> None:
+    """Refuse a flag's value outside ``lo..hi`` (and, for a number, not finite): one line
+    naming the flag. Checked before any work, as the configuration's keys are."""
+    if not integer and not math.isfinite(value):
+        raise ValueError(f"{flag}: expected a finite number, got {value:g}")
+    if (lo is not None and not value >= lo) or (hi is not None and not value <= hi):
+        span = (f"{lo}..{hi}" if lo is not None and hi is not None
+                else f">= {lo}" if lo is not None else f"<= {hi}")
+        raise ValueError(f"{flag}: expected {'an integer' if integer else 'a number'} {span}, "
+                         f"got {value}")
+
+
+def _check_figure_path(target: Path, flag: str) -> None:
+    """Refuse, before any work, a figure path that is a directory or cannot be written."""
+    from mgap_jax import results
+
+    if target.is_dir():
+        raise FileExistsError(f"{flag}: {target} is a directory (expected a figure file name, "
+                              "e.g. figure.png)")
+    results.check_writable(target, flag)
+
+
+def _run(args) -> int:
+    from mgap_jax import driver, limits, report, results
+
+    config = _resolve(args.config)
     changes = {}
     if args.seed is not None:
         changes["seed"] = args.seed
@@ -72,6 +108,8 @@ def _run(args) -> int:
         config = config.replace(budget={"episodes": args.episodes})
     out = Path(args.out) if args.out else _default_out(config.name or "run")
     results.check_target(out, args.force)
+    results.check_writable(out, "--out")  # before any work
+    limits.check_run(config)  # the first level's arrays, before the problem builds tables
     if config.study.enabled:
         return _run_study(config, out, args)
     problem = driver.build_problem(config)
@@ -126,14 +164,26 @@ def _simulation_table(runs) -> str:
 
 
 def _simulate(args) -> int:
-    from mgap_jax import dynamic, plots_dynamic
+    from mgap_jax import dynamic, limits, plots_dynamic, results
 
-    if not args.seconds > 0:
-        raise ValueError(f"--seconds: expected a positive duration, got {args.seconds:g}")
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise ValueError(f"--seconds: expected a positive, finite duration, got "
+                         f"{args.seconds:g}")
     if not dynamic.is_run(args.run_dir):
         raise FileNotFoundError(f"run directory: {args.run_dir} is not a run of a quantized "
                                 "problem (no learned.npz)")
+    out = Path(args.out) if args.out else Path(args.run_dir)
+    results.check_writable(out / "simulation.png", "--out")
     result = dynamic.load(args.run_dir, simulated=False)
+    dt = float(getattr(result.problem, "dt", 0.0) or 0.0)
+    if dt > 0:
+        decisions = round(args.seconds / dt)
+        if decisions > limits.INT32_MAX:
+            raise ValueError(f"--seconds: expected at most {limits.INT32_MAX * dt:g} s "
+                             f"({limits.INT32_MAX} decisions of {dt:g} s), got {args.seconds:g}")
+        limits.check(decisions * len(result.seeds) * 64.0, "--seconds",
+                     f"the trajectories of {len(result.seeds)} runs over {decisions:,} "
+                     "decisions")
     trajectory = dynamic.simulate(result, (args.seconds,))[float(args.seconds)]
     metrics = dynamic.metrics(trajectory)
     if args.seed is None:
@@ -143,7 +193,6 @@ def _simulate(args) -> int:
     else:
         raise ValueError(f"--seed: expected one of the run's seeds "
                          f"{', '.join(map(str, result.seeds))}, got {args.seed}")
-    out = Path(args.out) if args.out else Path(args.run_dir)
     bands, goal_angle = dynamic._goal_drawing(result)
     paths = plots_dynamic.trajectory_figures(
         out, trajectory, run=run, bands=bands, goal_angle=goal_angle, prefix="simulation",
@@ -259,10 +308,12 @@ def _sweep(args) -> int:
 def _sweep_here(args) -> int:
     import jax
 
-    from mgap_jax import presets, sweep
+    from mgap_jax import sweep
+
+    _check_flag(args.max_runs, "--max-runs", lo=1, integer=True)
 
     leader = jax.process_index() == 0
-    config = presets.resolve(args.config)
+    config = _resolve(args.config)
     if args.episodes is not None:
         config = config.replace(budget={"episodes": args.episodes})
     grid = sweep.parse_grid(args.grid or [])
@@ -300,6 +351,7 @@ def _plot(args) -> int:
     from mgap_jax import dynamic, plots, results, study
 
     out = Path(args.out) if args.out else Path(args.run_dir)
+    results.check_writable(out / "figure.png", "--out")
     if dynamic.is_run(args.run_dir):
         result = dynamic.load(args.run_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -321,9 +373,20 @@ def _plot(args) -> int:
 def _fit(args) -> int:
     import json
 
-    from mgap_jax import approximation
+    from mgap_jax import approximation, limits
 
+    _check_flag(args.seed, "--seed", lo=0, hi=limits.SEED_MAX, integer=True)
+    _check_flag(args.max_gene, "--max-gene", lo=0, hi=15, integer=True)
+    _check_flag(args.parsimony, "--parsimony")  # the ranges: approximation.fit's
+    _check_flag(args.size_penalty, "--size-penalty")
+    target = Path(args.plot_out) if args.plot_out else Path(args.data).with_suffix(".fit.png")
+    if args.plot:
+        _check_figure_path(target, "--plot-out")
     x, y = approximation.read_data(args.data)
+    estimate, widest = limits.estimate_fit(x.shape[0], x.shape[1], max_gene=args.max_gene)
+    limits.check(estimate, "--max-gene", f"the GA's largest design matrix ({x.shape[0]} points "
+                 f"x {widest:,.0f} basis functions in {x.shape[1]}-D; a smaller --max-gene "
+                 "caps it)")
     with float64():  # the fit is in float64
         result = approximation.fit(x, y, seed=args.seed, max_gene=args.max_gene,
                                    fitness=args.fitness, parsimony=args.parsimony,
@@ -339,7 +402,6 @@ def _fit(args) -> int:
               f"{result.training_mse:.6g}, left out {result.held_out_mse:.6g}; "
               f"{result.parameters} stored numbers; {result.generations} generations")
     if args.plot:
-        target = Path(args.plot_out) if args.plot_out else Path(args.data).with_suffix(".fit.png")
         approximation.draw(result, x, y, target, title=Path(args.data).name)
         if not args.json:
             print(f"figure: {target}")
@@ -351,19 +413,26 @@ def _airfoil(args) -> int:
 
     import numpy as np
 
-    from mgap_jax.envs import naca, panel2d
+    from mgap_jax import limits
+    from mgap_jax.envs import airfoil, naca, panel2d, validity
 
     t, m, p, alpha = args.thickness, args.camber, args.location, args.alpha
     try:
         naca.validate(t, m, p, args.panels)  # what the geometry can represent, the panel count
-        if not args.any_section:
-            naca.check_limits(t, m, p, alpha)  # Table XV
+        if not args.any_section:  # the learning config's ranges: Table XV, its panel counts
+            naca.check_limits(t, m, p, alpha)
+            expected = validity.config_range(airfoil.AirfoilConfig, "n_panels", args.panels)
+            if expected is not None:
+                raise ValueError(f"n_panels: expected {expected} (problem.n_panels; "
+                                 f"--any-section allows more), got {args.panels}")
         elif not -25.0 <= alpha <= 25.0:
             raise ValueError(f"alpha_deg: expected -25 to 25 deg, got {alpha:g}")
     except ValueError as error:  # name the option the user typed
         name, _, rest = str(error).partition(": ")
         flag = {"alpha_deg": "alpha", "n_panels": "panels"}.get(name, name)
         raise ValueError(f"--{flag}: {rest}") from None
+    limits.check(panel2d.memory_bytes(args.panels), "--panels",
+                 f"the panel method on {args.panels} panels")
     with float64():  # one section: float64 costs nothing
         out = panel2d.coefficients(np.float64(t), np.float64(m), np.float64(p),
                                    np.float64(alpha), n_panels=args.panels,
@@ -371,12 +440,15 @@ def _airfoil(args) -> int:
         nodes = np.asarray(naca.coordinates(np.float64(t), np.float64(m), np.float64(p),
                                             n_panels=args.panels, closed_te=args.closed_te))
     values = {k: float(getattr(out, k)) for k in ("cl", "cd", "cm_le", "cm_c4", "cl_kj")}
+    verdict = validity.airfoil(values, thickness=t, camber=m, location=p, alpha=alpha)
+    if not verdict["ok"]:
+        print(f"mgap: warning: {validity.summary(verdict)}", file=sys.stderr)
     name = naca.designation(t, m, p)
     edge = "closed" if args.closed_te else "open"
     if args.json:
         print(json.dumps({"section": name, "thickness": t, "camber": m, "location": p,
                           "alpha": alpha, "n_panels": args.panels, "trailing_edge": edge,
-                          **values}))
+                          **values, "validity": verdict}))
     else:
         print(f"{name} (thickness {t:g} %, camber {m:g} %, location {p:g}) at alpha "
               f"{alpha:g} deg, {args.panels} panels, {edge} trailing edge:")
@@ -408,7 +480,8 @@ def _wing(args) -> int:
 
     import numpy as np
 
-    from mgap_jax.envs import panel3d, wing, wingmesh
+    from mgap_jax import limits
+    from mgap_jax.envs import panel3d, validity, wing, wingmesh
 
     root = _naca_digits(args.root, "root")
     tip = _naca_digits(args.tip, "tip")
@@ -420,33 +493,52 @@ def _wing(args) -> int:
         wingmesh.validate(args.span, args.root_chord, args.tip_chord, args.sweep, root=root,
                           tip=tip, dihedral_deg=args.dihedral, twist_deg=args.twist,
                           n_chord=args.n_chord, n_span=args.n_span)
-        if not args.any_shape:
+        if not args.any_shape:  # the learning config's ranges (WingConfig, Table XXXIII)
             for name, value in shape.items():
                 lo, hi = wing.LIMITS[name]
                 if not lo <= value <= hi:
                     raise ValueError(f"{name}: expected {lo:g} to {hi:g} {wing.UNITS[name]} "
                                      f"(Table XXXIII; --any-shape allows more), got {value:g}")
+            for name in ("dihedral", "twist", "alpha", "n_chord", "n_span"):
+                value = getattr(args, name)
+                expected = validity.config_range(wing.WingConfig, name, value)
+                if expected is not None:
+                    raise ValueError(f"{name}: expected {expected} (problem.{name}; "
+                                     f"--any-shape allows more), got {value:g}")
         if not -15.0 <= args.alpha <= 15.0:
             raise ValueError(f"alpha_deg: expected -15 to 15 deg, got {args.alpha:g}")
     except ValueError as error:  # name the option the user typed
         name, _, rest = str(error).partition(": ")
         flag = flags.get(name, name.replace("_", "-"))
         raise ValueError(f"--{flag}: {rest}") from None
+    # the flag that makes the mesh large: the one furthest above its default
+    key = ("--n-span" if args.n_span * wing.DEFAULT_MESH[0] > args.n_chord * wing.DEFAULT_MESH[1]
+           else "--n-chord")
+    limits.check(panel3d.memory_bytes(args.n_chord, args.n_span), key,
+                 f"the panel method on a {args.n_chord} x {args.n_span} mesh")
     with float64():  # one wing: float64 costs little
         out = panel3d.coefficients(
             np.float64(args.span), np.float64(args.root_chord), np.float64(args.tip_chord),
             np.float64(args.sweep), root=root, tip=tip, dihedral_deg=np.float64(args.dihedral),
             twist_deg=np.float64(args.twist), alpha_deg=np.float64(args.alpha),
             n_chord=args.n_chord, n_span=args.n_span, with_cp=bool(args.plot))
-    values = {k: float(getattr(out, k)) for k in ("CL", "CDi", "CD_pressure", "CL_CD", "Cm")}
-    area = float(wingmesh.reference_area(args.span, args.root_chord, args.tip_chord))
-    aspect = float(wingmesh.aspect_ratio(args.span, args.root_chord, args.tip_chord))
+        area = float(wingmesh.reference_area(np.float64(args.span), np.float64(args.root_chord),
+                                             np.float64(args.tip_chord)))
+        aspect = float(wingmesh.aspect_ratio(np.float64(args.span), np.float64(args.root_chord),
+                                             np.float64(args.tip_chord)))
+    values = {k: float(getattr(out, k))
+              for k in ("CL", "CDi", "CD_pressure", "CL_CD", "Cm", "CL_kj")}
+    verdict = validity.wing(values, **shape, dihedral=args.dihedral, twist=args.twist,
+                            alpha=args.alpha, root=root, tip=tip, n_chord=args.n_chord,
+                            n_span=args.n_span)
+    if not verdict["ok"]:
+        print(f"mgap: warning: {validity.summary(verdict)}", file=sys.stderr)
     panels = 2 * args.n_chord * args.n_span
     if args.json:
         print(json.dumps({**shape, "root": args.root, "tip": args.tip, "dihedral": args.dihedral,
                           "twist": args.twist, "alpha": args.alpha, "area": area,
                           "aspect_ratio": aspect, "n_chord": args.n_chord,
-                          "n_span": args.n_span, **values}))
+                          "n_span": args.n_span, **values, "validity": verdict}))
     else:
         print(f"wing: span {args.span:g} m, chords {args.root_chord:g} / {args.tip_chord:g} m, "
               f"LE sweep {args.sweep:g} deg, NACA {args.root} / {args.tip}, alpha "
@@ -470,8 +562,18 @@ def _wing(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in the command's style: one line, ``mgap: error: ...``,
+    exit status 2 (the usage is one ``--help`` away)."""
+
+    def error(self, message: str):
+        command = self.prog.split()[-1] if " " in self.prog else ""
+        hint = f" (see mgap {command} --help)" if command else " (see mgap --help)"
+        self.exit(2, f"mgap: error: {message.splitlines()[0] if message else ''}{hint}\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(
+    top = _Parser(
         prog="mgap",
         description="MGAP: Q-learning with multi-resolution discretization (AAG), GA function "
         "approximation and policy comparison (PC).",
@@ -525,8 +627,9 @@ def parser() -> argparse.ArgumentParser:
         "fit", help="choose and fit a basis to a data file with the GA (float64)"
     )
     fitting.add_argument("data", metavar="DATA", help=".csv or .npz; last column the values")
-    fitting.add_argument("--seed", type=int, default=0, help="GA seed")
-    fitting.add_argument("--max-gene", type=int, default=15, help="cap on the second gene")
+    fitting.add_argument("--seed", type=int, default=0, help="GA seed (0 to 2^32 - 1)")
+    fitting.add_argument("--max-gene", type=int, default=15,
+                         help="cap on the second gene (0 to 15)")
     fitting.add_argument("--fitness", choices=("press", "mse"), default="press",
                          help="what the GA minimises: the leave-one-out error (press, default) "
                               "or the error on the data (mse, Eq. 4.8)")
@@ -634,6 +737,12 @@ def _enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    """A warning as one line, ``mgap: warning: ...`` (no source line)."""
+    text = str(message).splitlines()[0] if str(message) else category.__name__
+    return f"mgap: warning: {text}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from mgap_jax.config import ConfigError
@@ -642,10 +751,20 @@ def main(argv: list[str] | None = None) -> int:
         _enable_compilation_cache()
 
     try:
-        return args.handler(args)
+        with warnings.catch_warnings():
+            warnings.formatwarning = _one_line_warning
+            return args.handler(args)
     except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as error:
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
         print(f"mgap: error: {message}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("mgap: error: out of memory beyond the estimate checked before the run (lower "
+              "run.seeds, aag.levels or refine problem.spacing less)", file=sys.stderr)
+        return 2
+    except OSError as error:  # the file system refused a write or a read
+        text = str(error).splitlines()[0] if str(error) else type(error).__name__
+        print(f"mgap: error: {text}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("mgap: interrupted; nothing was written", file=sys.stderr)

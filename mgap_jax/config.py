@@ -103,8 +103,26 @@ def from_mapping(cls, data: Mapping[str, Any] | None, section: str):
         rule = spec.metadata.get("check")
         if rule is not None and value is not None and not rule(value):
             raise ConfigError(f"{key}: expected {spec.metadata['expected']}, got {value!r}")
+        _check_int_range(value, key, spec.metadata.get("max_int", INT32_MAX))
         values[name] = value
     return cls(**values)
+
+
+#: Integers of a configuration enter the compiled learner as 32-bit values (budgets, steps,
+#: counts): larger ones would wrap around. A field may allow more (``max_int`` metadata).
+INT32_MAX = 2**31 - 1
+
+
+def _check_int_range(value: Any, key: str, largest: int) -> None:
+    """Refuse an integer (or one inside a list) outside ``-2^31 .. largest``."""
+    if isinstance(value, tuple | list):
+        for item in value:
+            _check_int_range(item, key, largest)
+        return
+    if isinstance(value, int) and not isinstance(value, bool) and not (
+            -INT32_MAX - 1 <= value <= largest):
+        raise ConfigError(f"{key}: expected an integer of at most {largest} (a 32-bit "
+                          f"value), got {value}")
 
 
 def to_mapping(obj) -> dict[str, Any]:
@@ -127,6 +145,10 @@ def _plain(value):
 
 
 _positive = check(lambda v: v > 0, "a positive number")
+#: The largest episode budget and PC interval: their sum stays a 32-bit integer.
+MAX_EPISODES = 1_000_000_000
+#: Seeds are 32-bit random keys: ``run.seed + run.seeds - 1`` at most this.
+SEED_MAX = 2**32 - 1
 _unit_interval = check(lambda v: 0 <= v <= 1, "a number in [0, 1]")
 
 
@@ -179,13 +201,28 @@ class AAGConfig:
 
 @dataclass(frozen=True)
 class PCConfig:
-    """Policy comparison and Monte-Carlo performance as the stopping rule (SPEC 5)."""
+    """Policy comparison and Monte-Carlo performance as the stopping rule (SPEC 5).
+
+    ``random_actions``: the fraction of the decisions of every Monte-Carlo rollout of a run (the
+    pauses' and the final success) taken uniformly at random, the standard epsilon-greedy
+    evaluation: with that probability an action drawn uniformly from all the problem's actions
+    (the greedy one included), else the greedy one (0.05 for the four-state airfoil,
+    Ch. VIII.1.c); 0 rolls out the greedy policy."""
 
     enabled: bool = True
-    every: int = field(default=200, metadata=check(lambda v: v >= 1, "a positive integer"))
+    every: int = field(
+        default=200,
+        metadata=check(lambda v: 1 <= v <= MAX_EPISODES,
+                       f"a positive integer (at most {MAX_EPISODES} episodes)"),
+    )
     rollouts: int = field(default=500, metadata=check(lambda v: v >= 1, "a positive integer"))
     max_policy_change: float = field(default=0.05, metadata=_unit_interval)
     min_success: float = field(default=0.98, metadata=_unit_interval)
+    random_actions: float = field(
+        default=0.0,
+        metadata=check(lambda v: 0 <= v < 1, "a number in [0, 1) (the fraction of random "
+                                             "decisions in an evaluation rollout)"),
+    )
 
 
 @dataclass(frozen=True)
@@ -267,14 +304,23 @@ class GAConfig:
 class BudgetConfig:
     """Episode budget per level and per ROI (5000 in the dissertation)."""
 
-    episodes: int = field(default=5000, metadata=check(lambda v: v >= 1, "a positive budget"))
+    episodes: int = field(
+        default=5000,
+        metadata=check(lambda v: 1 <= v <= MAX_EPISODES,
+                       f"a positive budget (at most {MAX_EPISODES} episodes)"),
+    )
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """Seeds, precision and the final evaluation."""
 
-    seed: int = field(default=0, metadata=check(lambda v: v >= 0, "an integer >= 0"))
+    seed: int = field(
+        default=0,
+        metadata={**check(lambda v: 0 <= v <= SEED_MAX, f"an integer in 0..{SEED_MAX} (a 32-bit "
+                                                        "seed)"),
+                  "max_int": SEED_MAX},
+    )
     seeds: int = field(default=1, metadata=check(lambda v: v >= 1, "a positive integer"))
     dtype: str = field(
         default="float32",
@@ -390,6 +436,10 @@ def from_dict(data: Mapping[str, Any]) -> Config:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: expected a table of keys, got {value!r}")
         sections[key] = from_mapping(cls, value, key)
+    run = sections["run"]
+    if run.seed + run.seeds - 1 > SEED_MAX:
+        raise ConfigError(f"run.seed: expected run.seed + run.seeds - 1 <= {SEED_MAX} (32-bit "
+                          f"seeds), got {run.seed} + {run.seeds} - 1")
     every = sections["pc"].every
     for count in sections["run"].q_snapshots:
         if count % every:
@@ -414,13 +464,22 @@ def to_dict(config: Config) -> dict[str, Any]:
 def load(path: str | Path) -> Config:
     """Read a TOML configuration file."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"config: {path} is a directory (expected a TOML file)")
     try:
         with path.open("rb") as stream:
             data = tomllib.load(stream)
     except FileNotFoundError:
         raise ConfigError(f"config: no such file {str(path)!r}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config: {path} is not a text file (not UTF-8; expected a TOML "
+                          "file)") from None
     except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"config: {path} is not valid TOML ({error})") from None
+        first = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ConfigError(f"config: {path} is not valid TOML ({first})") from None
+    except OSError as error:
+        raise ConfigError(f"config: cannot read {path} "
+                          f"({error.strerror or type(error).__name__})") from None
     data.setdefault("name", path.stem)
     return from_dict(data)
 

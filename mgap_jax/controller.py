@@ -5,7 +5,8 @@ action of that region's nearest vertex and moves by that level's spacing. A roll
 reaching a *terminal* goal vertex: a pseudo-goal of a region that no finer region covers (the
 finest goal of its branch of the region tree); it fails on leaving the whole space or on running
 out of steps. All regions of all levels are concatenated into flat tables, so a step is a few
-gathers and a rollout batch is one vmapped loop.
+gathers and a rollout batch is one vmapped loop. With ``random_actions`` (``pc.random_actions``)
+a fraction of the decisions is taken uniformly at random (:meth:`Controller.success`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mgap_jax import policy as pc
 from mgap_jax.qlearning import uniform_index
 
 
@@ -50,11 +52,10 @@ def _locate(tables: ControllerTables, point):
     return region, tables.offset[region] + flat
 
 
-def _greedy_move(tables: ControllerTables, q: jax.Array, point):
-    """One greedy step from ``point``: the next point (unchanged when the move would leave the
-    space) and the status after it (0 going, 1 at a terminal goal, -1 left the space)."""
-    region, vertex = _locate(tables, point)
-    action = jnp.argmax(q[vertex])
+def _move(tables: ControllerTables, point, region, action):
+    """The move ``action`` from ``point`` in ``region``: the next point (unchanged when the move
+    would leave the space) and the status after it (0 going, 1 at a terminal goal, -1 left the
+    space)."""
     axis = action // 2
     direction = 2 * (action % 2) - 1
     step = jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0)
@@ -64,6 +65,12 @@ def _greedy_move(tables: ControllerTables, q: jax.Array, point):
     _, reached = _locate(tables, moved)
     status = jnp.where(outside, -1, jnp.where(tables.terminal[reached], 1, 0))
     return jnp.where(outside, point, moved), status
+
+
+def _greedy_move(tables: ControllerTables, q: jax.Array, point):
+    """One greedy step from ``point``: the next point and the status after it (:func:`_move`)."""
+    region, vertex = _locate(tables, point)
+    return _move(tables, point, region, jnp.argmax(q[vertex]))
 
 
 def rollout(tables: ControllerTables, q: jax.Array, start, max_steps: int):
@@ -111,6 +118,41 @@ def _success_batch(tables: ControllerTables, q, keys, max_steps, n_starts_dummy)
         points = tables.start_points[picks]
         ok, _, _ = jax.vmap(lambda p: rollout(tables, run_q, p, max_steps))(points)
         return jnp.mean(ok.astype(tables.lower.dtype))
+
+    return jax.vmap(per_run)(q, keys)
+
+
+@partial(jax.jit, static_argnames="n_starts")
+def _random_action_success_batch(tables: ControllerTables, q, keys, max_steps, random_actions,
+                                 n_starts: int):
+    """:func:`_success_batch` with a fraction ``random_actions`` (traced: one compilation for
+    every fraction) of random decisions: each decision takes an action drawn uniformly from all
+    ``2N`` (the greedy one included) with that probability, else the greedy one; the uniforms
+    come in blocks (:func:`mgap_jax.policy.epsilon_rollouts`)."""
+    dtype = tables.lower.dtype
+    n_actions = q.shape[-1]
+
+    def per_run(run_q, key):
+        start_key, action_key = jax.random.split(key)
+        draws = jax.random.uniform(start_key, (n_starts,), dtype)
+        points = tables.start_points[uniform_index(draws, tables.starts.shape[0])]
+        _, start_vertex = jax.vmap(lambda p: _locate(tables, p))(points)
+        status = jnp.where(tables.terminal[start_vertex], 1, 0)
+
+        def one(point, status, u):
+            region, vertex = _locate(tables, point)
+            action = pc.epsilon_greedy_action(u, jnp.argmax(run_q[vertex]), random_actions,
+                                              n_actions)
+            moved, new_status = _move(tables, point, region, action)
+            going = status == 0
+            return jnp.where(going, moved, point), jnp.where(going, new_status, status)
+
+        def step(carry, u):
+            return jax.vmap(one)(*carry, u)
+
+        _, status = pc.epsilon_rollouts(action_key, step, (points, status), max_steps, n_starts,
+                                        dtype, lambda carry: carry[1] != 0)
+        return jnp.mean((status == 1).astype(dtype))
 
     return jax.vmap(per_run)(q, keys)
 
@@ -171,11 +213,21 @@ class Controller:
             levels[r.level] = max(levels.get(r.level, 0), r.max_steps)
         return cls(tables, q, int(sum(levels.values())))
 
-    def success(self, keys, n_starts: int = 1000) -> np.ndarray:
-        """``(B,)`` success from ``n_starts`` random non-terminal level-1 vertices per run."""
+    def success(self, keys, n_starts: int = 1000, random_actions: float = 0.0) -> np.ndarray:
+        """``(B,)`` success from ``n_starts`` random non-terminal level-1 vertices per run.
+
+        ``random_actions`` in [0, 1): the fraction of decisions taken uniformly at random
+        (epsilon-greedy evaluation: with that probability an action drawn uniformly from all
+        ``2N``, the greedy one included, else the greedy action); 0 is the greedy controller.
+        Above 0 each run's key is split into the starts' key and the actions' key.
+        """
         if self.tables.starts.shape[0] == 0:
             return np.ones(self.q.shape[0])
-        out = _success_batch(self.tables, self.q, keys, self.max_steps, jnp.zeros(n_starts))
+        if random_actions > 0:
+            out = _random_action_success_batch(self.tables, self.q, keys, self.max_steps,
+                                               float(random_actions), n_starts=int(n_starts))
+        else:
+            out = _success_batch(self.tables, self.q, keys, self.max_steps, jnp.zeros(n_starts))
         return np.asarray(out, np.float64)
 
     def path(self, start, run: int = 0, max_steps: int | None = None):

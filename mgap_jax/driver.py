@@ -4,10 +4,11 @@ The host orchestrates, the device computes (DESIGN.md). For each level the drive
 regions' tables (one batched physics call per region), then alternates compiled learning blocks of
 ``pc.every`` episodes for every run and region at once with pauses. At a pause it extracts the
 greedy policy (from the action values, or from an approximation of them when a
-:class:`PolicySource` is plugged in), measures the policy change and the Monte-Carlo success,
-and stops a region of a run when both PC criteria hold or its episode budget is spent. When a
-level is done its pseudo-goals are clustered into Regions Of Interest, each refined at
-``h^{j+1} = gf h^j`` with the action values carried over (SPEC 3).
+:class:`PolicySource` is plugged in), measures the policy change and the Monte-Carlo success
+(with a fraction ``pc.random_actions`` of random decisions, as the final success), and stops a
+region of a run when both PC criteria hold or its episode budget is spent. When a level is done
+its pseudo-goals are clustered into Regions Of Interest, each refined at ``h^{j+1} = gf h^j``
+with the action values carried over (SPEC 3).
 
 Components: ``pc.enabled`` switches the stopping rule (without it every region learns its whole
 budget, and the pauses only record the success curve); ``aag.enabled`` switches refinement (without
@@ -269,12 +270,12 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
             )
         pc_keys = _item_keys(seeds, level, key_index, pause, 1)
         evaluation = pc.evaluate_batch(tables, q_for_policy, previous, params.max_steps,
-                                       pc_keys, config.pc.rollouts)
+                                       pc_keys, config.pc.rollouts, config.pc.random_actions)
         if hasattr(policy_source, "keep_tables") and config.ga.fallback == "tables":
             # the table's own policy, from the same starts: a region whose approximation does
             # worse by more than the tolerance keeps its table (and PC judges the table)
             own = pc.evaluate_batch(tables, state.q, previous, params.max_steps, pc_keys,
-                                    config.pc.rollouts)
+                                    config.pc.rollouts, config.pc.random_actions)
             kept = np.asarray(own.success - evaluation.success) > config.ga.fallback_tolerance
             policy_source.keep_tables(kept, active)
             evaluation = jax.tree_util.tree_map(functools.partial(_either, jnp.asarray(kept)),
@@ -424,6 +425,11 @@ def run(config: Config, *, problem: GridProblem | None = None,
       from random non-goal starts in the whole space.
     """
     started = time.perf_counter()
+    from mgap_jax import limits  # the first level's arrays, before the problem builds tables
+
+    limits.check_run(config, runs=config.run.seeds if seeds is None else len(seeds),
+                     box=None if problem is None else (problem.lower, problem.upper,
+                                                       problem.spacing))
     problem = problem if problem is not None else build_problem(config)
     _dtype(config)
     if seeds is None:
@@ -505,18 +511,18 @@ def run(config: Config, *, problem: GridProblem | None = None,
         extra={"finest_spacing": finest, "summary": {"finest_spacing": list(finest)}},
     )
     final_keys = _keys(seeds, 0, 0, 0, 2)
+    final = {"n_starts": config.run.final_rollouts, "random_actions": config.pc.random_actions}
     tables = controller_module.Controller.from_result(result)
-    result.final_success = tables.success(final_keys, n_starts=config.run.final_rollouts)
+    result.final_success = tables.success(final_keys, **final)
     if config.ga.enabled:
         # the multi-resolution controller on the approximations, and on the tables for reference
         approximated = controller_module.Controller.from_result(result, source="approximation")
-        success = approximated.success(final_keys, n_starts=config.run.final_rollouts)
+        success = approximated.success(final_keys, **final)
         fits_alone = controller_module.Controller.from_result(result, source="fits")
         result.extra["per_run"] = {
             "final_success_approximation": success,
             "final_success_tables": result.final_success.copy(),
-            "final_success_fits": fits_alone.success(final_keys,
-                                                     n_starts=config.run.final_rollouts),
+            "final_success_fits": fits_alone.success(final_keys, **final),
         }
         if config.ga.controller == "approximation":
             result.final_success = success

@@ -9,7 +9,118 @@ units), the state counts, the episodes and a note on why a run of this package m
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
+
+# ----------------------------------------------------------------------------- SPEC-RESULTS rows
+
+@dataclass(frozen=True)
+class SpecRow:
+    """One row (or stated figure) of ``SPEC-RESULTS.md``."""
+
+    key: str
+    chapter: str
+    text: str
+
+
+SPEC_ROWS: tuple[SpecRow, ...] = (
+    SpecRow("ch4/quadratic-exact", "ch4",
+            "2x^2 + x - 3, exact: 0111001 (spline, 11 knots), fitness 6.48e-29"),
+    SpecRow("ch4/quadratic-noisy", "ch4",
+            "2x^2 + x - 3, noise sd 0.001: 0000010 (polynomial, degree 2), fitness 1.34e-26 "
+            "(as printed)"),
+    SpecRow("ch4/rosenbrock-exact", "ch4",
+            "Rosenbrock, exact: 0000100 (polynomial, degree 4), fitness 2.23e-23"),
+    SpecRow("ch4/rosenbrock-noisy", "ch4",
+            "Rosenbrock, noise sd 0.001: 0001111 (polynomial, degree 15), fitness 9.03e-7"),
+    SpecRow("ch4/generations", "ch4", "Runs stopped after 51 generations"),
+    SpecRow("ch7/aag", "ch7",
+            "AAG controller: |theta| <= 0.3 deg within 5 s, |theta_d| < 0.5 deg/s for the rest "
+            "of 300 s (6000 steps)"),
+    SpecRow("ch7/q", "ch7",
+            "Q-only controller: balances within |theta| <= 2 deg but oscillates between about "
+            "-1 and +2 deg with theta_d near 8 deg/s"),
+    SpecRow("ch8/q-cl", "ch8",
+            "Q, cl >= 0.4 (alpha 2): 4131 vertices at h = 0.1; 5000 episodes; 90 % success by "
+            "1600, ~100 % by 2600"),
+    SpecRow("ch8/q-cd", "ch8",
+            "Q, cl >= 0.4, cd <= 0.003: 5000 episodes; 90 % by 600, ~100 % by 2000"),
+    SpecRow("ch8/q-cm", "ch8",
+            "Q, + cm_le <= 0.87: 5000 episodes; 90 % by 1400, ~100 % by 1600; two goal regions"),
+    SpecRow("ch8/spacing", "ch8",
+            "Q, spacing study (Table XX): non-goal states 3379 / 530 / 153 / 45 at h = 0.1 / "
+            "0.25 / 0.5 / 1.0; annealed epsilon best: 96-100 % within 200 (h = 1) to 800 "
+            "(h = 0.1) episodes"),
+    SpecRow("ch8/4-states", "ch8", "Q, 4 states: 10000 episodes; 92-96 % success for the four "
+            "goals"),
+    SpecRow("ch8/aag-restart", "ch8",
+            "AAG, restart per level, sparse reward: 90000 episodes; fails (stuck regions)"),
+    SpecRow("ch8/aag", "ch8",
+            "AAG, kept knowledge, gradient reward: 8881 / 100651 states (35524 / 402604 pairs); "
+            "15000 episodes; levels 1-2 converge within 400, level 3 > 98 % after about 1200; "
+            "final > 99 %"),
+    SpecRow("ch8/aag-pc", "ch8",
+            "AAG + PC: 8129 / 100651 states; 10800 / 15000 episodes (28 % fewer); level 1 at "
+            "100 % within 200 but dpi kept it to 5000"),
+    SpecRow("ch8/mgap", "ch8",
+            "MGAP: 8600 / 15000 episodes (42.6 % fewer); levels of 2400, 1200 and 5000 episodes "
+            "(level 2 ended at episode 3600); 100 %, 100 % and 96 % success at their ends"),
+    SpecRow("ch8/mgap-genomes", "ch8",
+            "MGAP bit strings (Table XXX): level 1 all 1001111 (linear RBF, 289 centres); level "
+            "2 1001111 twice and 1011111 twice (linear and cubic RBF); level 3 cubic RBFs with "
+            "256 or 289 centres"),
+    SpecRow("ch8/mgap-storage", "ch8",
+            "MGAP stored numbers (Table XXXI): 1635 (final approximation) vs 32516 pairs (95 % "
+            "less); 3947 for all levels (87 % less)"),
+    SpecRow("ch8/ridge", "ch8",
+            "The cl = 0.3 ridge lies at a camber of about 2.4 % along the whole thickness range "
+            "(Ch. VIII.2-4)"),
+    SpecRow("ch8/aag-pc-pairs", "ch8", "AAG + PC: 32516 / 402604 state-action pairs "
+            "(Table XXIX)"),
+    SpecRow("ch8/regions", "ch8",
+            "Regions: level 2 thickness 10-18 %, camber 2.0-3.0 %; level 3 camber 2.1-2.5 %"),
+    SpecRow("ch9/aag-pc", "ch9",
+            "Wing AAG + PC: 927 / 69615 states (7416 / 556920 pairs); 2200 / 15000 episodes "
+            "(85 %)"),
+    SpecRow("ch9/ga-pc", "ch9",
+            "Wing GA + PC, level 1, gene <= 6: 800 / 5000 episodes (84 %); linear RBFs with 4096 "
+            "(six actions) or 1296 (two) centres (Table XXXVI); 100 % success"),
+    SpecRow("ch10/one-pc", "ch10", "One thermal 2-D, PC: 800 / 5000 episodes"),
+    SpecRow("ch10/one-aag-pc", "ch10",
+            "One thermal 2-D, AAG + PC: 2539 / 251001 states, 10156 / 1004004 pairs (Table "
+            "XLI); 1600 / 15000 episodes (89 %)"),
+    SpecRow("ch10/one-mgap", "ch10",
+            "One thermal 2-D, MGAP: 2783 states; 2400 / 15000 episodes (84 %); regions 0-200 x "
+            "500-700 m (level 2), 40-140 x 540-640 m (level 3); 100 % success"),
+    SpecRow("ch10/one-mgap-storage", "ch10",
+            "One thermal 2-D, MGAP (Tables XLII, XLIII): level 1 mostly linear RBFs, final cubic;"
+            " 1362 vs 11132 (87 % less); all levels 3839 (65 % less)"),
+    SpecRow("ch10/five-pc", "ch10", "Five thermals 2-D, PC: 1200 / 5000 episodes"),
+    SpecRow("ch10/five-aag-pc", "ch10",
+            "Five thermals 2-D, AAG + PC: 7845 / 251001 states, 31380 / 1004004 pairs (Table "
+            "XLIV); 5600 / 90000 episodes (93.7 %): level 1 1400, level 2 5 x 600, level 3 3 x "
+            "400"),
+    SpecRow("ch10/several-mgap", "ch10",
+            "Several thermals 2-D, MGAP: 10796 states; 5000 / 85000 episodes (94 %): 1400, "
+            "4 x 600, 3 x 400; level 2 > 98 %, level 3 converges almost immediately"),
+    SpecRow("ch10/several-mgap-storage", "ch10",
+            "Several thermals 2-D, MGAP (Tables XLVII, XLVIII): cubic RBFs; 1280 vs 43184 pairs "
+            "(97 % less); all levels 3683 (91 % less)"),
+    SpecRow("ch10/thermals", "ch10",
+            "Thermal positions (Tables XLV, XLIX, LIII) and those refined to level 3: (a), (b), "
+            "(d) of five (XLV); (a), (b), (c) of four, (c) two merged centres (XLIX); (c), (d) of "
+            "four, (b) two merged centres (LIII)"),
+    SpecRow("ch10/3d-aag-pc", "ch10",
+            "Several thermals 3-D, AAG + PC: 4679 / 62197 states, 28074 / 373182 pairs (Table "
+            "LII); 6600 / 80000 episodes (91.8 %): 2200, 4 x 800, 2 x 600"),
+    SpecRow("ch10/3d-ga-pc", "ch10",
+            "Several thermals 3-D, GA + PC (Table LV): 100 % success within 600 episodes, PC "
+            "stopped at 1600 of 5000 (68 %); four actions linear interpolation on 16^3 nodes, "
+            "two linear RBFs"),
+)
+
+
+# ----------------------------------------------------------------------------- per preset
 
 _AIRFOIL_NOTE = (
     "The level-1 pseudo-goals are the h = 0.5 vertices with cl within 0.3 +- 0.025. The ridge "
@@ -27,15 +138,26 @@ _WING_NOTE = (
     "(0.25 m, 0.125 m, 0.125 m, 1.25 deg) over 5-12 m x 2-4 m x 0.5-2 m x 0-25 deg, 29 x 17 x "
     "13 x 21 = 134,589 vertices. The dissertation's Table XXXV gives 69,615 = 15 x 17 x 13 x 21, "
     "which is a finest span spacing of 0.5 m (SPEC-ENVS 6.3). Its wing model, and so where "
-    "(CL/CD)max lies and which vertices are within gr of it, is not given beyond the method."
+    "(CL/CD)max lies and which vertices are within gr of it, is not given beyond the method. "
+    "Table XXXIV's level-1 spacings (1 m, 0.5 m, 0.5 m, 5 deg) give 8 x 5 x 4 x 6 = 960 "
+    "level-1 vertices, more than the 927 states Table XXXV counts over all three levels: the "
+    "dissertation's level-1 grid was not Table XXXIV's (a 2 m span spacing, 480 vertices, fits "
+    "its counts), so its state and pair counts are not this grid's."
 )
 
 _THERMAL_FIELD_NOTE = (
-    "The dissertation's updraft field (where its five thermals lay, their strengths) is given "
-    "only by the centres it lists, not by the random draw that made it; the preset's field "
-    "(field_seed = 3, Allen's rule for the count) has its own thermals, so the regions, their "
-    "number and the state counts follow that field. Its totals of episodes allowed (90000, "
-    "85000, 80000) are not the sums of its per-level allowances (45000, 40000, 35000)."
+    "The dissertation lists where its thermals lay (Tables XLV, XLIX, LIII) but not their "
+    "strengths or radii; the presets place the updrafts at those centres (the 3-D GA presets, "
+    "whose own field is not tabulated, take Table LIII's) with Allen's mean radius (rgain = 1) "
+    "and velocity gains chosen from the text: the thermals it refines to the finest level peak "
+    "at its stated goal wg (4 or 5 m/s), the others have Allen's mean gain (2.74 m/s at 300 m; "
+    "the text's '< 1 m/s' for Table XLV's (c) and (e) cannot hold with the level-2 regions it "
+    "learns there). Where the package's clustering, and its rule that a region without a goal "
+    "vertex is not learned, part from the dissertation's, the regions and state counts differ: "
+    "Table XLIX's merged pair (c) splits into two regions here, and of Table LIII's pair (b) the "
+    "thermal at (100, 415) joins (a) while the one at (735, 170) has no level-2 goal vertex "
+    "(2.49 against 2.50 m/s). Its totals of episodes allowed (90000, 85000, 80000) are not the "
+    "sums of its per-level allowances (45000, 40000, 35000)."
 )
 
 _AIRFOIL_REGIONS = {
@@ -108,9 +230,10 @@ REFERENCES: dict[str, dict[str, Any]] = {
                    "series meets every goal within a few decisions",
     },
     "thermal-2d": {
-        "source": "Ch. X.C.1 (one thermal, AAG + PC); SPEC-RESULTS Ch. X",
-        "regions": {2: [[[0.0, 200.0], [500.0, 700.0]]], 3: [[[40.0, 140.0], [540.0, 640.0]]]},
+        "source": "Ch. X.C.1.b (Table XLI, one thermal, AAG + PC); SPEC-RESULTS Ch. X",
         "states_multi": 2539,
+        "pairs_multi": 10156,
+        "pairs_single": 1004004,
         "states_single": 251001,
         "episodes_used": 1600,
         "episodes_allowed": 15000,
@@ -204,7 +327,9 @@ REFERENCES.update({
         "episodes_allowed": 5000,
     },
     "thermal-2d-mgap": {
-        "source": "Ch. X.C.1.c (Tables XLI-XLIII, Fig. 72); SPEC-RESULTS Ch. X, one thermal MGAP",
+        "source": "Ch. X.C.1.c (Tables XLII, XLIII, Fig. 72); SPEC-RESULTS Ch. X, one thermal "
+                  "MGAP",
+        "regions": {2: [[[0.0, 200.0], [500.0, 700.0]]], 3: [[[40.0, 140.0], [540.0, 640.0]]]},
         "states_multi": 2783,
         "pairs_multi": 11132,
         "episodes_used": 2400,
@@ -263,47 +388,93 @@ REFERENCES.update({
     },
     "thermal-3d-ga-full": {
         "source": "Ch. X.C.3.b (Table LV, Fig. 95); SPEC-RESULTS Ch. X, 3-D GA + PC",
-        "episodes_used": 600,
+        "episodes_used": 1600,
         "episodes_allowed": 5000,
-        "episode_reduction": 0.88,
+        "episode_reduction": 0.68,
         "final_families": "linear interpolation",
-        "outcome": "four actions by linear interpolation on 16^3 = 4096 nodes, one by linear "
-                   "RBFs on 15^3 = 3375 centres (Table LV)",
+        "outcome": "four actions by linear interpolation on 16^3 = 4096 nodes, two by linear "
+                   "RBFs on 14^3 = 2744 and 15^3 = 3375 centres (Table LV); 100 % success "
+                   "within 600 episodes, PC stopped learning at 1600",
         "note": _THERMAL_FIELD_NOTE,
     },
 })
 REFERENCES["thermal-3d-ga"] = {
     **REFERENCES["thermal-3d-ga-full"],
-    "source": "Ch. X.C.3.b (Table LV, Fig. 95) with the second gene capped at 6; SPEC-RESULTS "
-              "Ch. X, 3-D GA + PC",
+    "source": "Ch. X.C.3.b (Table LV, Fig. 95; the dissertation's genes reach 14: the cap of 6 "
+              "is this preset's); SPEC-RESULTS Ch. X, 3-D GA + PC",
 }
+# The share of the level-1 vertices in the goal of Ch. VIII.1.a case 1 (Table XX: 3379 of 4131
+# non-goal at h = 0.1); cases 2 and 3 add conditions to case 1's, so theirs is at most this.
+_AIRFOIL_GOAL_FRACTION = round(1.0 - 3379 / 4131, 4)
+_RIDGE_CAMBER = 2.4  # the cl = 0.3 ridge, "~2.4 %" of camber along every thickness (Ch. VIII.2-4)
+
 _EXTRA = {  # figures added to the entries above (SPEC-RESULTS), beside the counts
     "airfoil-q-cl": {"episodes_allowed": 5000, "episodes_to_90": 1600, "episodes_to_100": 2600,
-                     "final_success": 1.0, "non_goal_states": 3379},  # Table XX: this problem
+                     "final_success": 1.0, "non_goal_states": 3379,  # Table XX: this problem
+                     "goal_fraction": _AIRFOIL_GOAL_FRACTION},
     "airfoil-q-cd": {"episodes_allowed": 5000, "episodes_to_90": 600, "episodes_to_100": 2000,
-                     "final_success": 1.0},
+                     "final_success": 1.0, "goal_fraction": _AIRFOIL_GOAL_FRACTION},
     "airfoil-q-cm": {"episodes_allowed": 5000, "episodes_to_90": 1400, "episodes_to_100": 1600,
-                     "final_success": 1.0, "goal_regions": 2},
+                     "final_success": 1.0, "goal_regions": 2,
+                     "goal_fraction": _AIRFOIL_GOAL_FRACTION},
     "airfoil-spacing": {"episodes_to_95_anneal": {"h = 1.00": 200, "h = 0.10": 800},
                         "success_anneal": [0.96, 1.0], "best_schedule": "anneal epsilon",
                         "episodes_to_95_explore_max": 5000,
-                        "episodes_to_95_anneal_gamma_max": 3000},
-    "airfoil-4d": {"success_range": [0.92, 0.96]},
-    "airfoil-aag": {"episodes_to_98": [400, 400, 1200]},
+                        "episodes_to_95_anneal_gamma_max": 3000,
+                        "goal_fraction": _AIRFOIL_GOAL_FRACTION},
+    "airfoil-4d": {"success_range": [0.92, 0.96], "random_actions": 0.05},  # L6522-6528
+    "airfoil-aag": {"episodes_to_98": [400, 400, 1200], "ridge_camber": _RIDGE_CAMBER},
     "airfoil-aag-pc": {"episode_reduction": 0.28, "episodes_per_level": [5000],
-                       "episodes_to_100": [200]},
-    "airfoil-mgap": {"episode_reduction": 0.426, "episodes_per_level": [2400, 3600, 5000],
-                     "success_per_level": [None, None, 0.96], "pairs_multi": 32516,
-                     "stored_reduction": 0.95, "first_families": "linear RBF",
-                     "final_families": "cubic RBF", "genomes_level1": "1001111"},
+                       "episodes_to_100": [200], "pairs_multi": 32516,  # Table XXIX
+                       "pairs_single": 402604, "ridge_camber": _RIDGE_CAMBER},
+    # Ch. VIII.4: levels of 2400, 1200 and 5000 episodes (8600; "3600" is the count at the end
+    # of level 2, Fig. 56), 100 %, 100 % and 96 % success at their ends
+    "airfoil-mgap": {"episode_reduction": 0.426, "episodes_per_level": [2400, 1200, 5000],
+                     "success_per_level": [1.0, 1.0, 0.96], "states_multi": 8129,  # Table XXXI
+                     "pairs_multi": 32516, "stored_reduction": 0.95,
+                     "first_families": "linear RBF", "final_families": "cubic RBF",
+                     "genomes_level1": "1001111",
+                     # Table XXX, level 2: 1001111 twice, 1011111 twice (a tie)
+                     "level2_families": ["linear RBF", "cubic RBF"],
+                     "final_success_approximation": 0.96,
+                     "stored_numbers_all_levels": 3947, "stored_reduction_all_levels": 0.87,
+                     "ridge_camber": _RIDGE_CAMBER},
     "thermal-2d": {"episode_reduction": 0.89},
+    # Tables XLII, XLIII: level 1 three linear RBFs and one cubic; 1362 of 11132 (87 % less) for
+    # the final level, 3839 (65 % less) for all levels; 100 % success at the end
+    "thermal-2d-mgap": {"first_families": "linear RBF", "stored_reduction": 0.87,
+                        "stored_numbers_all_levels": 3839, "stored_reduction_all_levels": 0.65,
+                        "final_success_approximation": 1.0},
+    "thermal-2d-multi": {"pairs_multi": 31380, "pairs_single": 1004004,  # Table XLIV
+                         "thermals_level3": {"refined": ["a", "b", "d"], "positions": {  # XLV
+                             "a": [[430, 530]], "b": [[770, 405]], "c": [[80, 595]],
+                             "d": [[595, 110]], "e": [[255, 920]]}}},
+    # Tables XLVII, XLVIII: cubic RBFs (level 1: three of four); 1280 of 43184 (97 % less) for
+    # the final level, 3683 (91 % less) for all levels; level 2 > 98 %, level 3 "converges
+    # almost immediately"
+    "thermal-2d-multi-mgap": {"pairs_multi": 43184, "stored_numbers": 1280,
+                              "stored_reduction": 0.97, "stored_numbers_all_levels": 3683,
+                              "stored_reduction_all_levels": 0.91, "first_families": "cubic RBF",
+                              "final_families": "cubic RBF",
+                              "final_success_approximation": [0.98, 1.0],
+                              "thermals_level3": {"refined": ["a", "b", "c"], "positions": {
+                                  "a": [[80, 395]], "b": [[410, 545]],  # Table XLIX
+                                  "c": [[575, 220], [755, 335]], "d": [[235, 885]]}}},
+    "thermal-3d": {"pairs_multi": 28074, "pairs_single": 373182,  # Table LII
+                   "thermals_level3": {"refined": ["c", "d"], "positions": {  # Table LIII
+                       "a": [[255, 380]], "b": [[100, 415], [735, 170]], "c": [[80, 745]],
+                       "d": [[585, 850]]}}},
+    "thermal-3d-ga-full": {"episodes_to_100": [600], "final_success_approximation": 1.0},
     "wing-aag-pc": {"episode_reduction": 0.85, "episodes_per_level": [800, 600, 800],
                     "episodes_to_100": [200, 400, 400]},
+    # Table XXXVI: 1000110 (8^4 = 4096 centres) for six actions, 1000100 (6^4 = 1296) for two
     "wing-ga-pc": {"episodes_used": 800, "episodes_allowed": 5000, "episode_reduction": 0.84,
-                   "final_families": "linear RBF"},
+                   "final_families": "linear RBF", "centres": [1296, 4096],
+                   "final_success_approximation": 1.0},
 }
 for _name, _figures in _EXTRA.items():
     REFERENCES[_name].update(_figures)
+REFERENCES["thermal-3d-ga"].update(episodes_to_100=[600], final_success_approximation=1.0)
 REFERENCES["airfoil"] = REFERENCES["airfoil-aag-pc"]
 
 _COUNTS = ("states_multi", "states_single", "pairs_multi", "pairs_single", "episodes_used",

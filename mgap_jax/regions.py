@@ -37,6 +37,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
+from mgap_jax import limits
 from mgap_jax.grids import Grid, vertex_count
 
 __all__ = [
@@ -72,6 +73,70 @@ def _first_appearance_labels(labels: np.ndarray) -> np.ndarray:
     rank = np.empty(first.size, dtype=np.int64)
     rank[np.argsort(first, kind="stable")] = np.arange(first.size, dtype=np.int64)
     return rank[inverse.ravel()]
+
+
+def single_linkage(coords: np.ndarray) -> np.ndarray:
+    """``scipy.cluster.hierarchy.linkage(pdist(coords), method="single")``, without the
+    condensed distance matrix when it would not fit.
+
+    The condensed matrix takes ``8 m (m - 1) / 2`` bytes (187 GiB for 224,000 pseudo-goals).
+    While that is at most a quarter of :func:`mgap_jax.limits.ceiling`, SciPy computes it;
+    beyond, the same algorithm (SciPy's ``mst_single_linkage``: Prim's minimum spanning tree
+    from point 0, each step adding the nearest point not yet in the tree, the first such in
+    index order on a tie; the steps stably sorted by distance and labelled by union-find) runs
+    on one row of distances at a time, in ``O(m N)`` memory and ``O(m^2 N)`` time. The rows
+    are the same Euclidean distances, so the linkage is the same."""
+    coords = np.ascontiguousarray(coords, dtype=np.float64)
+    m = coords.shape[0]
+    if limits.pdist_bytes(m) <= limits.ceiling() / 4:
+        return linkage(pdist(coords, metric="euclidean"), method="single")
+    return _prim_single_linkage(coords)
+
+
+def _prim_single_linkage(coords: np.ndarray) -> np.ndarray:
+    """SciPy's ``mst_single_linkage`` with the distances computed row by row."""
+    n = coords.shape[0]
+    z = np.empty((n - 1, 4))
+    index = np.arange(n)  # the points not yet in the tree (and x), in index order
+    columns = [np.ascontiguousarray(coords[:, a]) for a in range(coords.shape[1])]
+    nearest = np.full(n, np.inf)  # their distances to the tree
+    merged = np.zeros(n, bool)
+    x = 0  # a position in ``index``
+    for k in range(n - 1):
+        if k and k % 4096 == 0:  # drop the points already in the tree
+            keep = ~merged
+            keep[x] = True
+            x = int(np.count_nonzero(keep[:x]))
+            index, nearest, merged = index[keep], nearest[keep], merged[keep]
+            columns = [c[keep] for c in columns]
+        merged[x] = True
+        d2 = (columns[0] - columns[0][x]) ** 2
+        for c in columns[1:]:
+            d2 += (c - c[x]) ** 2
+        np.minimum(nearest, np.sqrt(d2), out=nearest)
+        candidates = np.where(merged, np.inf, nearest)
+        y = int(np.argmin(candidates))  # the first of the smallest, as SciPy's strict "<"
+        z[k, 0], z[k, 1], z[k, 2] = index[x], index[y], candidates[y]
+        x = y
+    z = z[np.argsort(z[:, 2], kind="mergesort")]
+    parent = np.arange(2 * n - 1)
+    size = np.ones(2 * n - 1)
+
+    def find(i: int) -> int:
+        root = i
+        while parent[root] != root:
+            root = parent[root]
+        while parent[i] != root:  # path compression
+            parent[i], i = root, parent[i]
+        return root
+
+    for k in range(n - 1):
+        a, b = find(int(z[k, 0])), find(int(z[k, 1]))
+        z[k, 0], z[k, 1] = min(a, b), max(a, b)
+        parent[a] = parent[b] = n + k
+        size[n + k] = size[a] + size[b]
+        z[k, 3] = size[n + k]
+    return z
 
 
 def cluster_pseudo_goals(
@@ -173,10 +238,14 @@ def cluster_pseudo_goals(
 
     if method == "inconsistent":
         # The steps of scipy.cluster.hierarchy.fclusterdata, spelled out.
-        z = linkage(pdist(coords, metric="euclidean"), method="single")
+        z = single_linkage(coords)
         r = inconsistent(z, d=depth)
         labels = fcluster(z, t=cutoff, criterion="inconsistent", depth=depth, R=r)
     else:
+        # the pairs within the cutoff: at most the grid points of a ball of that radius each
+        ball = min(float(m - 1), (2.0 * np.floor(cutoff) + 1.0) ** coords.shape[1])
+        limits.check(16.0 * m * ball, "aag.cluster_cutoff",
+                     f"the pairs of {m:,} pseudo-goals within {cutoff:g} spacings")
         pairs = cKDTree(coords).query_pairs(r=cutoff, output_type="ndarray")
         graph = coo_array(
             (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m)

@@ -49,7 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from mgap_jax import reference
+from mgap_jax import reference, verdicts
+from mgap_jax.reference import SPEC_ROWS, SpecRow  # noqa: F401  (the rows, kept in reference)
 from mgap_jax.results import dumps_json
 
 CHAPTERS = ("ch4", "ch7", "ch8", "ch9", "ch10")
@@ -72,197 +73,102 @@ VERSION = 1
 # ----------------------------------------------------------------------------- SPEC-RESULTS rows
 
 
-@dataclass(frozen=True)
-class SpecRow:
-    """One row (or stated figure) of ``SPEC-RESULTS.md``."""
-
-    key: str
-    chapter: str
-    text: str
-
-
-SPEC_ROWS: tuple[SpecRow, ...] = (
-    SpecRow("ch4/quadratic-exact", "ch4",
-            "2x^2 + x - 3, exact: 0111001 (spline, 11 knots), fitness 6.48e-29"),
-    SpecRow("ch4/quadratic-noisy", "ch4",
-            "2x^2 + x - 3, noise sd 0.001: 0000010 (polynomial, degree 2), fitness 1.34e-26 "
-            "(as printed)"),
-    SpecRow("ch4/rosenbrock-exact", "ch4",
-            "Rosenbrock, exact: 0000100 (polynomial, degree 4), fitness 2.23e-23"),
-    SpecRow("ch4/rosenbrock-noisy", "ch4",
-            "Rosenbrock, noise sd 0.001: 0001111 (polynomial, degree 15), fitness 9.03e-7"),
-    SpecRow("ch4/generations", "ch4", "Runs stopped after 51 generations"),
-    SpecRow("ch7/aag", "ch7",
-            "AAG controller: |theta| <= 0.3 deg within 5 s, |theta_d| < 0.5 deg/s for the rest "
-            "of 300 s (6000 steps)"),
-    SpecRow("ch7/q", "ch7",
-            "Q-only controller: balances within |theta| <= 2 deg but oscillates between about "
-            "-1 and +2 deg with theta_d near 8 deg/s"),
-    SpecRow("ch8/q-cl", "ch8",
-            "Q, cl >= 0.4 (alpha 2): 4131 vertices at h = 0.1; 5000 episodes; 90 % success by "
-            "1600, ~100 % by 2600"),
-    SpecRow("ch8/q-cd", "ch8",
-            "Q, cl >= 0.4, cd <= 0.003: 5000 episodes; 90 % by 600, ~100 % by 2000"),
-    SpecRow("ch8/q-cm", "ch8",
-            "Q, + cm_le <= 0.87: 5000 episodes; 90 % by 1400, ~100 % by 1600; two goal regions"),
-    SpecRow("ch8/spacing", "ch8",
-            "Q, spacing study (Table XX): non-goal states 3379 / 530 / 153 / 45 at h = 0.1 / "
-            "0.25 / 0.5 / 1.0; annealed epsilon best: 96-100 % within 200 (h = 1) to 800 "
-            "(h = 0.1) episodes"),
-    SpecRow("ch8/4-states", "ch8", "Q, 4 states: 10000 episodes; 92-96 % success for the four "
-            "goals"),
-    SpecRow("ch8/aag-restart", "ch8",
-            "AAG, restart per level, sparse reward: 90000 episodes; fails (stuck regions)"),
-    SpecRow("ch8/aag", "ch8",
-            "AAG, kept knowledge, gradient reward: 8881 / 100651 states (35524 / 402604 pairs); "
-            "15000 episodes; levels 1-2 converge within 400, level 3 > 98 % after about 1200; "
-            "final > 99 %"),
-    SpecRow("ch8/aag-pc", "ch8",
-            "AAG + PC: 8129 / 100651 states; 10800 / 15000 episodes (28 % fewer); level 1 at "
-            "100 % within 200 but dpi kept it to 5000"),
-    SpecRow("ch8/mgap", "ch8",
-            "MGAP: 8600 / 15000 episodes (42.6 % fewer); level 1 stopped at 2400, level 2 at "
-            "3600; level 3 at 96 % at its budget"),
-    SpecRow("ch8/mgap-genomes", "ch8",
-            "MGAP bit strings (Table XXX): level 1 all 1001111 (linear RBF, 289 centres); level "
-            "3 cubic RBFs with 256 or 289 centres"),
-    SpecRow("ch8/mgap-storage", "ch8",
-            "MGAP stored numbers: 1635 (final approximation) vs 32516 pairs (95 % less)"),
-    SpecRow("ch8/regions", "ch8",
-            "Regions: level 2 thickness 10-18 %, camber 2.0-3.0 %; level 3 camber 2.1-2.5 %"),
-    SpecRow("ch9/aag-pc", "ch9",
-            "Wing AAG + PC: 927 / 69615 states (7416 / 556920 pairs); 2200 / 15000 episodes "
-            "(85 %)"),
-    SpecRow("ch9/ga-pc", "ch9",
-            "Wing GA + PC, level 1, gene <= 6: 800 / 5000 episodes (84 %); linear RBFs with 1296 "
-            "or 4096 centres"),
-    SpecRow("ch10/one-pc", "ch10", "One thermal 2-D, PC: 800 / 5000 episodes"),
-    SpecRow("ch10/one-aag-pc", "ch10",
-            "One thermal 2-D, AAG + PC: 2539 / 251001 states; 1600 / 15000 episodes (89 %)"),
-    SpecRow("ch10/one-mgap", "ch10",
-            "One thermal 2-D, MGAP: 2783 states; 2400 / 15000 episodes (84 %); storage 1362 vs "
-            "11132"),
-    SpecRow("ch10/five-pc", "ch10", "Five thermals 2-D, PC: 1200 / 5000 episodes"),
-    SpecRow("ch10/five-aag-pc", "ch10",
-            "Five thermals 2-D, AAG + PC: 7845 / 251001 states; 5600 / 90000 episodes (93.7 %): "
-            "level 1 1400, level 2 5 x 600, level 3 3 x 400"),
-    SpecRow("ch10/several-mgap", "ch10",
-            "Several thermals 2-D, MGAP: 10796 states; 5000 / 85000 episodes (94 %): 1400, "
-            "4 x 600, 3 x 400"),
-    SpecRow("ch10/3d-aag-pc", "ch10",
-            "Several thermals 3-D, AAG + PC: 4679 / 62197 states; 6600 / 80000 episodes "
-            "(91.8 %): 2200, 4 x 800, 2 x 600"),
-    SpecRow("ch10/3d-ga-pc", "ch10", "Several thermals 3-D, GA + PC: 600 / 5000 episodes (88 %)"),
-)
-
 # ----------------------------------------------------------------------------- verdict rules
 
-RULES: dict[str, str] = {
-    "fewer": "episodes, stored numbers, the pendulum's swing (smaller is better): within if the "
-             "dissertation's value "
-             "lies in our min-max range over the seeds or our median is within +-25 % of it; "
-             "otherwise better if our median is smaller, different if larger",
-    "count": "counts (states, pairs, vertices, regions, episodes allowed, generations): within "
-             "if the value lies in our range or our median is within +-25 % of it; otherwise "
-             "different",
-    "more": "reductions (larger is better): within if the value lies in our range or our median "
-            "is within 5 percentage points of it; otherwise better if larger, different if "
-            "smaller",
-    "success": "success rates: within if our median lies in the dissertation's figure widened "
-               "by 2 percentage points on each side (a single value v: v - 2 to v + 2 points); "
-               "better if above, different if below",
-    "at_most": "a bound the dissertation's controller kept (|theta| <= 0.3 deg, no fall): "
-               "within if our median keeps it, different if not (a run that fell counts as "
-               "exceeding every bound)",
-    "about": "an approximate figure ('about -1 deg', 'near 8 deg/s'): within if our median is "
-             "within +-25 % or +-0.5 of it (whichever is wider), different otherwise",
-    "fitness": "GA fitness (MSE): where the dissertation's is at round-off (below 1e-18), within "
-               "if our median is below 1e-18 too; otherwise within if the value lies in our "
-               "range or within a factor of 2 of our median, better if our median is smaller, "
-               "different if larger",
-    "genome": "a bit string: within if it is the one our runs chose most often (over seeds and "
-              "actions), different otherwise",
-    "family": "a basis family: within if it is the family our runs chose most often (over seeds "
-              "and actions), different otherwise",
-    "regions": "Regions Of Interest: within if the bounding box of our regions at that level "
-               "lies within one coarser-level spacing (the ROI padding of SPEC 3) of the "
-               "dissertation's on every bound, different otherwise",
-    "fails": "qualitative, 'fails': within if our median final success is below 90 %, different "
-             "if the variant learns a working controller",
-    "partial": "qualitative, 'mostly reaches the goal, stuck in places': within if 50 % <= our "
-               "median final success < 98 %, better if >= 98 %, different if below 50 %",
-    "best": "qualitative, the best variant: within if our best (fewest episodes until every "
-            "spacing reaches 95 % success) is the dissertation's, different otherwise",
-    "met": "qualitative, the goal series: within if every goal of every series is met within "
-           "the given number of decisions, different otherwise",
-    "ran": "qualitative: the dissertation could not run this case; better if it ran here to a "
-           "final success",
-}
-VERDICTS = ("within", "better", "different")
+RULES: dict[str, str] = verdicts.rules()  # name -> the rule in words (each rule's docstring)
+VERDICTS = verdicts.VERDICTS
 
+# The likely causes of a verdict other than within: a fixed vocabulary, each text filled in with
+# figures measured in the case (:func:`case_facts`; "(not measured)" where a run lacks one).
 REASONS: dict[str, str] = {
     "exploration": "The dissertation does not give the exploration schedule of these runs; the "
-                   "presets anneal epsilon from 1 to 0.1 over 1000 episodes (a decision), which "
-                   "sets how fast success rises and at which pause PC stops a level.",
-    "goal-region": "cl >= 0.4 at alpha = 2 deg holds here wherever the camber exceeds about "
-                   "1.3 % (as thin-airfoil theory has it), at about three quarters of the "
-                   "vertices; Table XX's non-goal counts (3379 of 4131 at h = 0.1) put the "
-                   "dissertation's goal region at a fifth of them. With a larger goal region "
-                   "the episodes are shorter and success comes sooner.",
-    "pc-stop": "PC stops a level at the first pause where both criteria hold (SPEC 5); the "
-               "dissertation's level 1 kept changing its policy by more than 5 % until its "
-               "budget, which the policies here do not.",
-    "thermal-field": "The dissertation's updraft field is not given beyond the centres it lists; "
-                     "the preset's field (field_seed = 3, Allen's rule for the count) has its "
-                     "own thermals, so the regions, their number and the state counts follow it.",
-    "one-thermal": "The single thermal is placed where the dissertation's regions lie with a gain "
-                   "chosen for it (its draw is not given); the pseudo-goals, regions and state "
+                   "preset's ({epsilon}, a decision) sets how fast success rises: here every "
+                   "region of level 1 first reached 90 % success after {episodes_to_90} "
+                   "episodes (median), and PC stops a level at the first pause where both of "
+                   "its criteria hold.",
+    "goal-region": "The goal region is {goal_fraction} of the level-1 vertices here against "
+                   "{goal_fraction_there} in the dissertation (Table XX's non-goal count, "
+                   "3379 of 4131 at h = 0.1): cl >= 0.4 at alpha = 2 deg holds here wherever "
+                   "the camber exceeds about 1.3 %, as thin-airfoil theory has it. With a larger "
+                   "goal region the episodes are shorter and success comes sooner.",
+    "pc-stop": "PC stops a level at the first pause where both criteria hold (SPEC 5): level 1 "
+               "stopped here after {episodes_level1} episodes (median) at {success_level1} "
+               "success; the dissertation's level 1 kept changing its policy by more than 5 % "
+               "until its budget.",
+    "thermal-field": "The field is built from the dissertation's thermal positions ({thermals});"
+                     " their strengths and radii are not given (the preset says what was "
+                     "chosen), so which thermals pass the goal threshold and how the regions "
+                     "group follow that choice: {rois} here.",
+    "one-thermal": "The single thermal is placed where the dissertation's regions lie "
+                   "({thermals}) with a gain chosen for it (its draw is not given): "
+                   "{pseudo_goals_level1} level-1 pseudo-goals here, and the regions and state "
                    "counts follow from that placement.",
     "allowed-sum": "The dissertation's total of episodes allowed is not the sum of its own "
-                   "per-level allowances (5000 per region: 45000, 40000, 35000); the package "
-                   "allows 5000 per region learned, so its total and reduction are smaller.",
-    "drag": "The panel method is inviscid: its pressure drag (0.0013-0.0027) meets cd <= 0.003 "
-            "everywhere, so the goal region is case 1's (SPEC-ENVS 6.2; the dissertation's drag "
-            "model is not given).",
-    "moment": "cm_le lies between -0.38 and -0.06 over the space, so cm_le <= 0.87 holds "
-              "everywhere: one goal region, not two (the dissertation's moment reference is not "
-              "given).",
+                   "per-level allowances (5000 per region); the package allows 5000 per region "
+                   "learned: {episodes_allowed} here (median).",
+    "drag": "The panel method is inviscid: its pressure drag over the level-1 vertices is "
+            "{cd_range}, so cd <= 0.003 holds everywhere and the goal region is case 1's "
+            "(SPEC-ENVS 6.2; the dissertation's drag model is not given).",
+    "moment": "cm_le over the level-1 vertices is {cm_range}, so cm_le <= 0.87 holds everywhere:"
+              " one goal region, not two (the dissertation's moment reference is not given).",
     "panel-code": "The level-1 pseudo-goals depend on cl to a fraction of a per cent (SPEC-ENVS "
-                  "6.2): where this panel code differs slightly from the dissertation's, the "
-                  "level-2 region splits or shrinks along thickness, and the counts follow.",
-    "ga-exact": "Exact data: several genomes fit to round-off (polynomials of degree >= 2 or 4, "
-                "splines, interpolation on enough knots); which the GA meets first is chance.",
-    "ga-overfit": "The fitness is the mean squared error alone (Eq. 4.8): on noisy data the "
-                  "largest bases also fit part of the noise and score best (the size penalty "
-                  "of Rec. 5 is off), so the GA's choice among near-equal fits varies with the "
-                  "draw of the noise and of the GA.",
-    "ga-choice": "The GA chooses from the learned action values, which differ between runs and "
-                 "from the dissertation's; several basis sets fit about equally well.",
+                  "6.2): {pseudo_goals_level1} here, and the cl = 0.3 ridge at a camber of "
+                  "{ridge_camber} (median over the thickness columns); where this panel code "
+                  "differs slightly from the dissertation's, the level-2 region splits or "
+                  "shrinks along thickness ({rois}), and the counts follow.",
+    "ga-chance": "The seeds disagree ({choice_agreement}): several genomes fit about equally "
+                 "well, and which the GA meets first varies with the draw.",
+    "ga-ranked": "Every seed chose the same ({choice_agreement}): the fitness ({fitness_kind}) "
+                 "ranks that genome first on this data; the difference is the fitness's "
+                 "ranking, not chance.",
+    "ga-exact": "Exact data: several genomes fit to round-off (our median fitness "
+                "{fitness_median}), and Eq. 4.8 cannot tell them apart.",
+    "ga-overfit": "The fitness is the mean squared error alone (Eq. 4.8, no size penalty): on "
+                  "noisy data the largest bases also fit part of the noise and score best (our "
+                  "median fitness {fitness_median}).",
+    "ga-choice": "The GA chooses from the learned action values with the {fitness_kind} "
+                 "fitness, and those values differ between runs and from the dissertation's.",
     "printed": "The printed fitness is far below the variance of the added N(0, 0.001) noise "
-               "(1e-6), which no fit can beat without following the noise.",
+               "(1e-6), which no fit can beat without following the noise: our median is "
+               "{fitness_median}.",
     "storage-count": "The package counts what a fit stores (its weights or knot values and its "
-                     "bounding box; the uniform grid of centres follows from the box), per "
-                     "region of every level, plus two numbers per vertex whose greedy action "
-                     "the fits do not keep and the pairs of any table a region kept; the "
-                     "dissertation counts the weights and each distinct centre location once, "
-                     "for the final level's approximation (Tables XXXI, XLIII).",
-    "gene-cap": "The second gene is capped at 6 here (thermal-3d-ga): the 16^3 nodes of Table LV "
-                "are out of reach (thermal-3d-ga-full allows them), the approximated policy is "
-                "coarser and PC may not stop the level.",
-    "wing-count": "The finest full grid the parameters give is 29 x 17 x 13 x 21 = 134,589 "
-                  "vertices; Table XXXV's 69,615 is a finest span spacing of 0.5 m (SPEC-ENVS "
-                  "6.3).",
-    "wing-model": "The dissertation's wing model is not given beyond the method (SPEC-ENVS 6.3): "
-                  "where (CL/CD)max lies and which vertices are within gr of it differ, and so "
-                  "do the regions, counts and episodes.",
-    "pendulum": "The pendulum's exploration schedule (epsilon 1 -> 0 over 4000 episodes) and its "
-                "episode starts (at rest in the level's outer region) are decisions (README); "
-                "the learned controller's balance depends on them.",
-    "greedy-mc": "The Monte Carlo here follows the greedy policy; the dissertation evaluated the "
-                 "four-state goals with 5 % random actions.",
-    "restart": "With 30000 episodes per level the restarted levels learn here; the dissertation "
-               "found stuck regions (Fig. 48), for reasons it does not analyse beyond the "
-               "reward.",
+                     "bounding box; an RBF's uniform grid of centres follows from the box, and a "
+                     "polynomial has none), per region of every level, plus two numbers per "
+                     "corrected vertex and the pairs of any table kept: the final level here "
+                     "holds {stored_breakdown}; the dissertation counts the weights and each "
+                     "distinct centre once (Tables XXXI, XLIII, XLVIII).",
+    "gene-cap": "The second gene is capped at {max_gene} here (this preset's cap, for time; the "
+                "dissertation's genes reach 14, Table LV): the approximated policy is coarser.",
+    "wing-count": "The finest full grid the parameters give has {states_single} vertices here; "
+                  "Table XXXV's 69,615 is a finest span spacing of 0.5 m (SPEC-ENVS 6.3).",
+    "wing-model": "The dissertation's wing model is not given beyond the method (SPEC-ENVS "
+                  "6.3): {pseudo_goals_level1} level-1 vertices within gr of (CL/CD)max here, "
+                  "and the regions, counts and episodes follow.",
+    "wing-grid": "Table XXXIV's level-1 spacings give 960 level-1 vertices, more than the 927 "
+                 "states Table XXXV counts over all three levels: the dissertation's grid was "
+                 "not Table XXXIV's; {states_multi} states here on that grid.",
+    "pendulum": "The pendulum's exploration schedule (epsilon 1 -> 0 over 4000 episodes) and "
+                "its episode starts are decisions (README): after 5 s theta spans "
+                "{theta_range} here (medians over the seeds).",
+    "greedy-mc": "The Monte Carlo here takes {random_actions} of its decisions at random; the "
+                 "dissertation evaluated with 5 % random actions.",
+    "aag-final": "Final success {final_success} here. At every level a quarter to a third of the "
+                 "thickness columns have no pseudo-goal (cl changes by more per camber step "
+                 "than the width of the goal band); there the agent must move along "
+                 "thickness, where the gradient reward (Eq. 8.11) pays about 7e-5 per step, "
+                 "and every failing rollout ends in a two-vertex cycle beside the band (none "
+                 "at a region's edge or the step limit; 8 seeds, all starts enumerated). With "
+                 "alpha = 0.01 over 5000 episodes level 3 keeps about 90 % of the greedy "
+                 "actions carried over from level 2, so near-tied actions flip between pauses "
+                 "(level-3 success peaks near 99 %, 80 % at the end); with alpha = 0.5, or "
+                 "without carry-over, level 3 reaches 100 %. The rest is the problem with this "
+                 "panel code: on level 2 even the optimal gamma = 0.7 policy parks the 10 % "
+                 "thickness column at (10.0, 2.4 %), where cl = 0.30503 misses the +-0.005 "
+                 "band by 3e-5, which caps the final success at 94 %; gamma = 0.95 with alpha "
+                 "= 0.5 gives the dissertation's > 99 % (median 100 %).",
+    "restart": "With 30000 episodes per level the restarted levels learn here (final success "
+               "{final_success}); the dissertation found stuck regions (Fig. 48), for reasons "
+               "it does not analyse beyond the reward.",
 }
 
 # ----------------------------------------------------------------------------- the case table
@@ -296,6 +202,26 @@ class Check:
 
 
 @dataclass(frozen=True)
+class Comparable:
+    """A condition for a better figure to mean a better method: the measured ``figure``'s median
+    within ``tolerance`` of the dissertation's ``ref`` (a fraction of it where ``relative``, else
+    in the figure's units; ``percent``: the figure is a fraction, shown in per cent)."""
+
+    figure: str
+    ref: str
+    label: str
+    tolerance: float
+    relative: bool = False
+    percent: bool = False
+
+
+_STATES_COMPARABLE = Comparable("states_multi", "states_multi", "multi-resolution states", 0.10,
+                                relative=True)
+_GOAL_COMPARABLE = Comparable("goal_fraction", "goal_fraction",
+                              "goal fraction of the level-1 vertices", 0.05, percent=True)
+
+
+@dataclass(frozen=True)
 class Case:
     """One case of the reproduction.
 
@@ -308,6 +234,9 @@ class Case:
       checks: its figures.
       preset: the preset it runs (``None`` for a Ch. IV data set).
       data, noise: the Ch. IV data set (``"quadratic"`` or ``"rosenbrock"``) and its noise sd.
+      comparable: the conditions under which its figures can be better than the dissertation's
+        (besides the state count, checked wherever both are known); where one fails, a better
+        figure is judged ``not comparable``.
     """
 
     name: str
@@ -318,6 +247,7 @@ class Case:
     preset: str | None = None
     data: str | None = None
     noise: float = 0.0
+    comparable: tuple[Comparable, ...] = ()
 
     @property
     def reference_key(self) -> str:
@@ -383,9 +313,36 @@ def _per_level(levels: Sequence[int], reason: str | None, what: str = "episodes_
                        reason=reason, row=row) for j in levels)
 
 
-def _regions(tolerances: Mapping[int, float], reason: str, row: str | None = None):
+def _regions(cells: Mapping[int, float], reason: str, row: str | None = None):
+    """Region checks per level, each with the cell size of the coarser level (its spacing)."""
     return tuple(Check(f"regions_level{j}", f"level {j} regions", "regions", ref=f"regions[{j}]",
-                       param=tol, reason=reason, row=row) for j, tol in tolerances.items())
+                       param=cell, reason=reason, row=row) for j, cell in cells.items())
+
+
+def _ridge(row: str = "ch8/ridge") -> Check:
+    return Check("ridge_camber", "camber of the cl = 0.3 ridge at level 1, median over thickness "
+                 "(% chord)", "near", ref="ridge_camber", param=0.1, reason="panel-code",
+                 row=row)
+
+
+def _approximated(ref: str = "final_success_approximation", row: str | None = None) -> Check:
+    return Check("final_success_approximation", "final success of the approximated controller",
+                 "success", ref=ref, reason="ga-choice", row=row)
+
+
+def _storage(final: bool, row: str | None, reduction: bool = True) -> tuple[Check, ...]:
+    out = []
+    if final:
+        out.append(Check("stored_final", "stored numbers of the final approximation", "fewer",
+                         ref="stored_numbers", reason="storage-count", row=row))
+    if reduction:
+        out.append(Check("stored_reduction", "final level's storage against the pairs", "more",
+                         ref="stored_reduction", reason="storage-count", row=row))
+    out += [Check("stored_total", "stored numbers, all levels", "fewer",
+                  ref="stored_numbers_all_levels", reason="storage-count", row=row),
+            Check("stored_reduction_all", "storage of all levels against the pairs", "more",
+                  ref="stored_reduction_all_levels", reason="storage-count", row=row)]
+    return tuple(out)
 
 
 def _q_airfoil(name: str, row: str, reason: str | None, regions: bool = False) -> Case:
@@ -407,7 +364,7 @@ def _q_airfoil(name: str, row: str, reason: str | None, regions: bool = False) -
         checks.append(Check("goal_regions", "goal regions (connected)", "count",
                             ref="goal_regions", reason="moment"))
     return Case(name=name, chapter="ch8", preset=name, rows=(row,), checks=tuple(checks),
-                title=f"morphing airfoil, Q alone ({name})")
+                title=f"morphing airfoil, Q alone ({name})", comparable=(_GOAL_COMPARABLE,))
 
 
 _SPACINGS = ("h = 0.10", "h = 0.25", "h = 0.50", "h = 1.00")
@@ -473,7 +430,9 @@ CASES: tuple[Case, ...] = (
                    ref="episodes_to_95_anneal_gamma_max", reason="goal-region"),
              Check("best_schedule", "the fastest exploration schedule", "best",
                    ref="best_schedule", reason="goal-region"),
-         )),
+         ),
+         comparable=(Comparable("goal_fraction[h = 0.10]", "goal_fraction", "goal fraction of "
+                                "the vertices at h = 0.10", 0.05, percent=True),)),
     Case(name="airfoil-4d", chapter="ch8", preset="airfoil-4d", rows=("ch8/4-states",),
          title="morphing airfoil, four states, four cl goals and the goal series",
          checks=(
@@ -483,7 +442,9 @@ CASES: tuple[Case, ...] = (
                for goal in ("cl >= 0.4", "cl = 0.0", "cl = -0.2", "cl = 0.2")),
              Check("series_steps_max", "goal series: most decisions to meet a goal", "met",
                    claim="every goal met within a few decisions", param=10),
-         )),
+         ),
+         comparable=(Comparable("random_actions", "random_actions", "fraction of random "
+                                "actions in the Monte Carlo", 1e-9, percent=True),)),
     Case(name="airfoil-aag-restart", chapter="ch8", preset="airfoil-aag-restart",
          rows=("ch8/aag-restart",),
          title="morphing airfoil, AAG with every level restarted, sparse reward",
@@ -502,7 +463,7 @@ CASES: tuple[Case, ...] = (
                    claim="mostly reaches the goal; a few areas where the agent gets stuck"),
          )),
     Case(name="airfoil-aag", chapter="ch8", preset="airfoil-aag",
-         rows=("ch8/aag", "ch8/regions"),
+         rows=("ch8/aag", "ch8/regions", "ch8/ridge"),
          title="morphing airfoil, AAG with knowledge kept, gradient reward",
          checks=(
              *_states("panel-code", pairs=True),
@@ -510,47 +471,57 @@ CASES: tuple[Case, ...] = (
                    reason="panel-code"),
              *_per_level((1, 2, 3), "exploration", what="episodes_to_98_level",
                          ref="episodes_to_98", label="level {j}: episodes to 98 % success"),
-             Check("final_success", "final success", "success", ref="final_success"),
-             *_regions({2: 0.5, 3: 0.1}, "panel-code", row="ch8/regions"),
+             Check("final_success", "final success", "success", ref="final_success",
+                   reason="aag-final"),
+             *_regions({2: 0.5, 3: 0.25}, "panel-code", row="ch8/regions"),
+             _ridge(),
          )),
     Case(name="airfoil-aag-pc", chapter="ch8", preset="airfoil-aag-pc",
-         rows=("ch8/aag-pc", "ch8/regions"),
+         rows=("ch8/aag-pc", "ch8/regions", "ch8/ridge", "ch8/aag-pc-pairs"),
          title="morphing airfoil, AAG + PC (also the preset `airfoil`)",
          checks=(
              *_states("panel-code"),
+             Check("pairs_multi", "multi-resolution state-action pairs", "count",
+                   ref="pairs_multi", reason="panel-code", row="ch8/aag-pc-pairs"),
+             Check("pairs_single", "single-resolution state-action pairs", "count",
+                   ref="pairs_single", row="ch8/aag-pc-pairs"),
              *_totals(allowed_reason="panel-code", reason="pc-stop"),
              *_per_level((1,), "pc-stop"),
              *_per_level((1,), "exploration", what="episodes_to_99_level", ref="episodes_to_100",
                          label="level {j}: episodes to about 100 % (>= 99 %) success"),
-             *_regions({2: 0.5, 3: 0.1}, "panel-code", row="ch8/regions"),
+             *_regions({2: 0.5, 3: 0.25}, "panel-code", row="ch8/regions"),
+             _ridge(),
          )),
     Case(name="airfoil-mgap", chapter="ch8", preset="airfoil-mgap",
-         rows=("ch8/mgap", "ch8/mgap-genomes", "ch8/mgap-storage", "ch8/regions"),
+         rows=("ch8/mgap", "ch8/mgap-genomes", "ch8/mgap-storage", "ch8/regions", "ch8/ridge"),
          title="morphing airfoil, full MGAP (Q + AAG + GA + PC)",
          checks=(
+             Check("states_multi", "multi-resolution states", "count", ref="states_multi",
+                   reason="panel-code"),
              *_totals(allowed_reason="panel-code", reason="ga-choice"),
              *_per_level((1, 2, 3), "exploration"),
-             Check("success_level3", "level 3 success at its end", "success",
-                   ref="success_per_level[2]", reason="exploration"),
+             *_per_level((1, 2, 3), "exploration", what="success_level", rule="success",
+                         ref="success_per_level", label="level {j} success at its end"),
+             _approximated(),
              Check("genomes_level1", "level 1 bit strings", "genome", ref="genomes_level1",
                    reason="ga-choice", row="ch8/mgap-genomes"),
              Check("genomes_level1", "level 1 basis family", "family", ref="first_families",
                    reason="ga-choice", row="ch8/mgap-genomes"),
+             Check("genomes_level2", "level 2 basis family (Table XXX: a tie)", "family",
+                   ref="level2_families", reason="ga-choice", row="ch8/mgap-genomes"),
              Check("genomes_final", "final level basis family", "family", ref="final_families",
                    reason="ga-choice", row="ch8/mgap-genomes"),
-             Check("stored_final", "stored numbers of the final approximation", "fewer",
-                   ref="stored_numbers", reason="storage-count", row="ch8/mgap-storage"),
              Check("pairs_multi", "state-action pairs", "count", ref="pairs_multi",
                    reason="panel-code", row="ch8/mgap-storage"),
-             Check("stored_reduction", "storage against the pairs", "more",
-                   ref="stored_reduction", reason="storage-count", row="ch8/mgap-storage"),
-             *_regions({2: 0.5, 3: 0.1}, "panel-code", row="ch8/regions"),
+             *_storage(True, "ch8/mgap-storage"),
+             *_regions({2: 0.5, 3: 0.25}, "panel-code", row="ch8/regions"),
+             _ridge(),
          )),
     # ------------------------------------------------------------------ Ch. IX
     Case(name="wing-aag-pc", chapter="ch9", preset="wing-aag-pc", rows=("ch9/aag-pc",),
          title="morphing wing, (CL/CD)max, AAG + PC",
          checks=(
-             *_states("wing-model", pairs=True, single_reason="wing-count"),
+             *_states("wing-grid+wing-model", pairs=True, single_reason="wing-count"),
              *_totals(reason="wing-model"),
              *_per_level((1, 2, 3), "wing-model"),
              *_per_level((1, 2, 3), "wing-model", what="episodes_to_99_level",
@@ -563,6 +534,10 @@ CASES: tuple[Case, ...] = (
              *_totals(reason="wing-model"),
              Check("genomes_final", "basis family", "family", ref="final_families",
                    reason="ga-choice"),
+             Check("centres_final", "centres of the RBF fits (median over seeds and actions; 0: "
+                   "no RBF chosen)",
+                   "count", ref="centres", reason="ga-choice"),
+             _approximated(),
          )),
     Case(name="wing-mgap", chapter="ch9", preset="wing-mgap", rows=(),
          title="morphing wing, full MGAP on three levels (not run in the dissertation)",
@@ -579,62 +554,92 @@ CASES: tuple[Case, ...] = (
          checks=_totals(reduction=False, reason="exploration")),
     Case(name="thermal-2d", chapter="ch10", preset="thermal-2d", rows=("ch10/one-aag-pc",),
          title="one thermal in 2-D, Q + AAG + PC",
-         checks=(*_states("one-thermal"), *_totals(reason="exploration"),
-                 *_regions({2: 50.0, 3: 10.0}, "one-thermal"))),
+         checks=(*_states("one-thermal", pairs=True), *_totals(reason="exploration"))),
     Case(name="thermal-2d-mgap", chapter="ch10", preset="thermal-2d-mgap",
-         rows=("ch10/one-mgap",), title="one thermal in 2-D, full MGAP",
+         rows=("ch10/one-mgap", "ch10/one-mgap-storage"), title="one thermal in 2-D, full MGAP",
          checks=(
              *_states("one-thermal", single=False, pairs=True),
              *_totals(reason="exploration"),
-             Check("stored_final", "stored numbers of the final approximation", "fewer",
-                   ref="stored_numbers", reason="storage-count"),
+             *_regions({2: 50.0, 3: 25.0}, "one-thermal"),
+             _approximated(),
+             Check("genomes_level1", "level 1 basis family", "family", ref="first_families",
+                   reason="ga-choice", row="ch10/one-mgap-storage"),
              Check("genomes_final", "final level basis family", "family", ref="final_families",
-                   reason="ga-choice"),
+                   reason="ga-choice", row="ch10/one-mgap-storage"),
+             *_storage(True, "ch10/one-mgap-storage"),
          )),
     Case(name="thermal-2d-multi-pc", chapter="ch10", preset="thermal-2d-multi-pc",
          rows=("ch10/five-pc",), title="several thermals in 2-D, Q + PC",
          checks=_totals(reduction=False, reason="exploration")),
     Case(name="thermal-2d-multi", chapter="ch10", preset="thermal-2d-multi",
-         rows=("ch10/five-aag-pc",), title="several thermals in 2-D, Q + AAG + PC",
+         rows=("ch10/five-aag-pc", "ch10/thermals"),
+         title="several thermals in 2-D, Q + AAG + PC",
          checks=(
-             *_states("thermal-field"),
+             *_states("thermal-field", pairs=True),
              *_totals(allowed_reason="allowed-sum", reason="exploration"),
              *_per_level((1, 2, 3), "thermal-field"),
              *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
                          label="level {j} regions", rule="count"),
              *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
                          ref="episodes_per_roi", label="level {j} episodes per region"),
+             Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
+                   "region)", "thermals", ref="thermals_level3", reason="thermal-field",
+                   row="ch10/thermals"),
          )),
     Case(name="thermal-2d-multi-mgap", chapter="ch10", preset="thermal-2d-multi-mgap",
-         rows=("ch10/several-mgap",), title="several thermals in 2-D, full MGAP",
+         rows=("ch10/several-mgap", "ch10/several-mgap-storage", "ch10/thermals"),
+         title="several thermals in 2-D, full MGAP",
          checks=(
              *_states("thermal-field", single=False),
+             _approximated(),
+             Check("genomes_level1", "level 1 basis family", "family", ref="first_families",
+                   reason="ga-choice", row="ch10/several-mgap-storage"),
+             Check("genomes_final", "final level basis family", "family", ref="final_families",
+                   reason="ga-choice", row="ch10/several-mgap-storage"),
+             Check("pairs_multi", "multi-resolution state-action pairs", "count",
+                   ref="pairs_multi", reason="thermal-field", row="ch10/several-mgap-storage"),
+             *_storage(True, "ch10/several-mgap-storage"),
              *_totals(allowed_reason="allowed-sum", reason="exploration"),
              *_per_level((1, 2, 3), "thermal-field"),
              *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
                          label="level {j} regions", rule="count"),
              *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
                          ref="episodes_per_roi", label="level {j} episodes per region"),
+             Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
+                   "region)", "thermals", ref="thermals_level3", reason="thermal-field",
+                   row="ch10/thermals"),
          )),
-    Case(name="thermal-3d", chapter="ch10", preset="thermal-3d", rows=("ch10/3d-aag-pc",),
+    Case(name="thermal-3d", chapter="ch10", preset="thermal-3d",
+         rows=("ch10/3d-aag-pc", "ch10/thermals"),
          title="several thermals in 3-D, Q + AAG + PC",
          checks=(
-             *_states("thermal-field"),
+             *_states("thermal-field", pairs=True),
              *_totals(allowed_reason="allowed-sum", reason="exploration"),
              *_per_level((1, 2, 3), "thermal-field"),
              *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
                          label="level {j} regions", rule="count"),
              *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
                          ref="episodes_per_roi", label="level {j} episodes per region"),
+             Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
+                   "region)", "thermals", ref="thermals_level3", reason="thermal-field",
+                   row="ch10/thermals"),
          )),
     Case(name="thermal-3d-ga-full", chapter="ch10", preset="thermal-3d-ga-full",
          rows=("ch10/3d-ga-pc",), title="several thermals in 3-D, Q + GA + PC, all genes",
          checks=(*_totals(reason="exploration"),
+                 *_per_level((1,), "exploration", what="episodes_to_99_level",
+                             ref="episodes_to_100",
+                             label="level {j}: episodes to about 100 % (>= 99 %) success"),
+                 _approximated(),
                  Check("genomes_final", "basis family", "family", ref="final_families",
                        reason="ga-choice"))),
     Case(name="thermal-3d-ga", chapter="ch10", preset="thermal-3d-ga", rows=("ch10/3d-ga-pc",),
          title="several thermals in 3-D, Q + GA + PC, gene <= 6",
          checks=(*_totals(reason="gene-cap"),
+                 *_per_level((1,), "gene-cap", what="episodes_to_99_level",
+                             ref="episodes_to_100",
+                             label="level {j}: episodes to about 100 % (>= 99 %) success"),
+                 _approximated(),
                  Check("genomes_final", "basis family", "family", ref="final_families",
                        reason="gene-cap"))),
     Case(name="thermal-2d-q", chapter="ch10", preset="thermal-2d-q", rows=(),
@@ -816,6 +821,48 @@ def _goal_regions(result) -> int:
     return int(count)
 
 
+def _settings(config) -> dict[str, Any]:
+    """The settings of a case's run that its reasons and comparability quote."""
+    learning = config.learning
+    return {"random_actions": float(getattr(config.pc, "random_actions", 0.0)),
+            "max_gene": int(config.ga.max_gene), "ga_fitness": config.ga.fitness,
+            "epsilon": f"epsilon {learning.epsilon_start:g} -> {learning.epsilon_end:g} over "
+                       f"{learning.epsilon_episodes} episodes"}
+
+
+def _physics(problem, result) -> dict[str, Any]:
+    """The airfoil's coefficients over the level-1 vertices (min-max of cd and cm_le) and the
+    camber of the cl = 0.3 ridge (per thickness column, where cl crosses 0.3 between two camber
+    vertices, linearly; the median over the columns): ``{}`` for other problems."""
+    if not hasattr(problem, "coefficients") or "camber" not in getattr(problem, "state_names",
+                                                                        ()):
+        return {}
+    grid = result.levels[0].regions[0].grid
+    points = np.asarray(grid.vertices())
+    table = problem.coefficients(points)
+    out: dict[str, Any] = {}
+    for name, key in (("cd", "cd_range"), ("cm", "cm_range")):
+        column = next((k for k in table if k.startswith(name)), None)
+        if column is not None:
+            values = np.asarray(table[column], float)
+            out[key] = [float(values.min()), float(values.max())]
+    names = list(problem.state_names)
+    if "cl" in table and "thickness" in names and len(names) == 2:
+        cl = np.asarray(table["cl"], float).reshape(grid.shape)
+        camber = grid.axis_values(names.index("camber"))
+        if names.index("camber") == 0:
+            cl = cl.T
+        crossings = []
+        for row in cl:  # one thickness column, along camber
+            above = np.flatnonzero((row[:-1] - 0.3) * (row[1:] - 0.3) <= 0)
+            if above.size:
+                i = int(above[0])
+                w = (0.3 - row[i]) / (row[i + 1] - row[i]) if row[i + 1] != row[i] else 0.0
+                crossings.append(float(camber[i] + w * (camber[i + 1] - camber[i])))
+        out["ridge_camber"] = float(np.median(crossings)) if crossings else None
+    return out
+
+
 def _theta_extremes(result, after: float = 5.0) -> dict[str, list]:
     """Per run of a pendulum result, the lowest and highest theta (deg) from ``after`` s on in
     the longest simulation (``None`` for a run that fell)."""
@@ -848,6 +895,7 @@ def run_case(case: Case, seeds: int, quick: bool, directory: Path, *, figures: b
         from mgap_jax import driver, dynamic, results, study
 
         config = case_config(case, seeds, quick)
+        extra["settings"] = _settings(config)
         if config.study.enabled:
             kind = "study"
             outcome = study.run(config, progress=progress)
@@ -868,6 +916,7 @@ def run_case(case: Case, seeds: int, quick: bool, directory: Path, *, figures: b
                 summary = results.summary(outcome)
                 extra["episodes_to"] = _episodes_to(outcome)
                 extra["goal_regions"] = _goal_regions(outcome)
+                extra.update(_physics(problem, outcome))
     return {"case": case.name, "kind": kind, "preset": case.preset, "seeds": seeds,
             "quick": quick, "summary": json.loads(dumps_json(summary)), "extra": extra,
             "wall_seconds": time.perf_counter() - began}
@@ -895,12 +944,17 @@ def _run_figures(summary: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[s
     for key in ("states_multi", "states_single", "pairs_multi", "pairs_single"):
         if key in summary:
             out[key] = [summary[key]]
+    if "storage_reduction_percent" in runs[0]:
+        out["stored_reduction_all"] = [r["storage_reduction_percent"] / 100.0 for r in runs]
     levels = summary.get("levels", [])
     if levels:
         first = levels[0]["rois"]
         out["vertices"] = [first[0].get("vertices")]
         if all("pseudo_goals" in r for r in first):
             out["non_goal_states"] = [sum(r["vertices"] - r["pseudo_goals"] for r in first)]
+            out["pseudo_goals_level1"] = [sum(r["pseudo_goals"] for r in first)]
+            out["goal_fraction"] = [1.0 - out["non_goal_states"][0]
+                                    / max(sum(r["vertices"] for r in first), 1)]
     n_levels = max(3, len(levels))
     for j in range(1, n_levels + 1):
         per_run = [r["levels"][j - 1] if j <= len(r["levels"]) else None for r in runs]
@@ -927,11 +981,31 @@ def _run_figures(summary: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[s
         out["genomes_final"] = out[f"genomes_level{last}"]
         out["stored_final"] = out[f"stored_level{last}"]
         out["fitness_final"] = out[f"fitness_level{last}"]
+        out["centres_final"] = [float(np.median(c)) if c else 0.0  # 0: no RBF chosen
+                                for c in (_centres(g, len(summary["problem_details"]
+                                                              ["state_names"]))
+                                          for g in out["genomes_final"])]
         if "pairs_multi" in summary:
             out["stored_reduction"] = [1.0 - s / summary["pairs_multi"]
                                        for s in out["stored_final"]]
     if "goal_regions" in extra:
         out["goal_regions"] = [extra["goal_regions"]]
+    if extra.get("ridge_camber") is not None:
+        out["ridge_camber"] = [extra["ridge_camber"]]
+    for key, value in extra.get("settings", {}).items():
+        out.setdefault(key, [value])
+    return out
+
+
+def _centres(genomes, ndim: int) -> list[int]:
+    """The centre counts of the RBF genomes among ``genomes`` (bit strings)."""
+    from mgap_jax import basis
+
+    out = []
+    for bits in genomes if isinstance(genomes, list | tuple) else [genomes]:
+        index = basis.genome_index(bits)
+        if index // basis.N_SIZES >= 4:  # the four RBF families
+            out.append(int(basis.n_basis(index, ndim)))
     return out
 
 
@@ -939,6 +1013,9 @@ def _study_figures(summary: Mapping[str, Any]) -> dict[str, list]:
     out: dict[str, list] = {"budget_episodes": [summary["budget_episodes"]]}
     for variant in summary["problem_variants"]:
         out[f"non_goal_states[{variant['name']}]"] = [variant["non_goal_states"]]
+        if variant.get("vertices"):
+            out[f"goal_fraction[{variant['name']}]"] = [
+                1.0 - variant["non_goal_states"] / variant["vertices"]]
     learnings = [v["name"] for v in summary["learning_variants"]]
     for row in summary["results"]:
         pair = f"{row['problem']}|{row['learning']}"
@@ -1001,7 +1078,10 @@ def measure(record: Mapping[str, Any]) -> dict[str, list]:
     if kind == "run":
         return _run_figures(summary, extra)
     if kind == "study":
-        return _study_figures(summary)
+        out = _study_figures(summary)
+        for key, value in extra.get("settings", {}).items():
+            out.setdefault(key, [value])
+        return out
     if kind == "dynamic":
         return _dynamic_figures(summary, extra)
     if kind == "fit":
@@ -1034,18 +1114,6 @@ def _numbers(values: Sequence[Any], missing: float) -> list[float]:
     return [missing if v is None else float(v) for v in values]
 
 
-def _median(values: Sequence[Any], missing: float = float("inf")) -> float | None:
-    """The median with ``None`` counted as ``missing`` (never reached: worse than any)."""
-    if not values:
-        return None
-    value = float(np.median(_numbers(values, missing)))
-    return value if np.isfinite(value) else None
-
-
-def _within_range(value: float, low: float | None, high: float | None) -> bool:
-    return low is not None and high is not None and low <= value <= high
-
-
 def _flat(values: Sequence[Any]) -> list[Any]:
     out = []
     for v in values:
@@ -1053,68 +1121,38 @@ def _flat(values: Sequence[Any]) -> list[Any]:
     return out
 
 
-def _union(boxes) -> list[list[float]] | None:
-    if not boxes:
-        return None
-    boxes = np.asarray(boxes, float)
-    return np.stack([boxes[:, :, 0].min(axis=0), boxes[:, :, 1].max(axis=0)], axis=-1).tolist()
-
-
 def judge(rule: str, value: Any, values: Sequence[Any], param: float | None = None) -> str:
     """The verdict (``within``, ``better`` or ``different``) of measured ``values`` (one per seed)
-    against the dissertation's ``value`` by ``rule`` (:data:`RULES`)."""
-    if rule in ("genome", "family"):
-        chosen = _flat(values)
-        if rule == "family":
-            chosen = [_family(g) for g in chosen]
-        common = Counter(chosen).most_common(1)
-        return "within" if common and common[0][0] == value else "different"
-    if rule == "regions":
-        ours, theirs = _union(values[0] if values else []), _union(value)
-        if ours is None or theirs is None:
-            return "different"
-        close = np.abs(np.subtract(ours, theirs)) <= (param or 0.0) + 1e-9
-        return "within" if bool(close.all()) else "different"
-    if rule == "best":
-        return "within" if values and value in values[0] else "different"
-    if rule == "met":
-        median = _median(values)
-        return "within" if median is not None and median <= (param or 0) else "different"
-    if rule == "ran":
-        return "better" if any(v is not None for v in values) else "different"
-    lower_bad = float("inf") if rule in ("fewer", "at_most", "count", "about", "fitness") \
-        else float("-inf")
-    numbers = _numbers(values, lower_bad)
-    median = float(np.median(numbers))
-    low, high = min(numbers), max(numbers)
-    if rule == "fails":
-        return "within" if median < 0.9 else "different"
-    if rule == "partial":
-        return "better" if median >= 0.98 else "within" if median >= 0.5 else "different"
-    if rule == "success":
-        lo, hi = (value, value) if not isinstance(value, list | tuple) else value
-        if median > hi + 0.02:
-            return "better"
-        return "within" if median >= lo - 0.02 else "different"
-    if rule == "at_most":
-        return "within" if median <= value + 1e-12 else "different"
-    if rule == "about":
-        return "within" if abs(median - value) <= max(0.25 * abs(value), 0.5) else "different"
-    if rule == "fitness":
-        if value < 1e-18:
-            return "within" if median < 1e-18 else "different"
-        if _within_range(value, low, high) or value / 2 <= median <= 2 * value:
-            return "within"
-        return "better" if median < value else "different"
-    if rule == "more":
-        if _within_range(value, low, high) or abs(median - value) <= 0.05:
-            return "within"
-        return "better" if median > value else "different"
-    if rule in ("fewer", "count"):
-        if _within_range(value, low, high) or abs(median - value) <= 0.25 * abs(value):
-            return "within"
-        return "better" if rule == "fewer" and median < value else "different"
-    raise ValueError(f"rule: unknown rule {rule!r}")
+    against the dissertation's ``value`` by ``rule`` (:mod:`mgap_jax.verdicts`)."""
+    return verdicts.judge(rule, value, values, param)
+
+
+def comparability(case: Case, figures: Mapping[str, list]) -> str | None:
+    """Why a better figure of ``case`` would not mean a better method (the first condition of
+    :attr:`Case.comparable`, or the state count, that the measured figures miss), ``None`` when
+    the problems are comparable."""
+    entry = reference.REFERENCES.get(case.reference_key) or {}
+    conditions = list(case.comparable)
+    if "states_multi" in entry and case.kind == "preset":
+        conditions.append(_STATES_COMPARABLE)
+    for c in conditions:
+        if c.ref not in entry or entry[c.ref] is None:
+            continue
+        theirs = float(entry[c.ref])
+        ours = figures.get(c.figure)
+        if not ours or all(v is None for v in ours):
+            shown = _fmt(theirs, "success" if c.percent else "count")
+            return f"{c.label}: not measured here, {shown} there"
+        median = float(np.median(_numbers(ours, float("nan"))))
+        gap = abs(median - theirs)
+        limit = c.tolerance * abs(theirs) if c.relative else c.tolerance
+        if not gap <= limit + 1e-12:
+            show = (lambda v: f"{100 * v:.0f} %") if c.percent else (lambda v: f"{v:g}")
+            bound = f"{100 * c.tolerance:.0f} %" if c.relative else (
+                f"{100 * c.tolerance:.0f} points" if c.percent else f"{c.tolerance:g}")
+            return (f"{c.label} {show(median)} here against {show(theirs)} there (more than "
+                    f"{bound} apart)")
+    return None
 
 
 # ----------------------------------------------------------------------------- the report
@@ -1131,6 +1169,8 @@ def _fmt(value: Any, rule: str, missing: str = "not reached") -> str:
     if isinstance(value, str):
         return value
     if isinstance(value, list | tuple):
+        if value and all(isinstance(v, str) for v in value):  # choices that tie
+            return " or ".join(value)
         if value and isinstance(value[0], list | tuple):  # boxes
             return "; ".join(" x ".join(f"{lo:g}-{hi:g}" for lo, hi in box) for box in value)
         if _percent(rule):
@@ -1179,6 +1219,8 @@ def _measured_text(rule: str, values: Sequence[Any], missing: str) -> tuple[str,
 
 
 def _dissertation_text(check: Check, value: Any) -> str:
+    if check.rule == "thermals" and isinstance(value, Mapping):
+        return ", ".join(value["refined"])
     if check.claim is not None and value is None:
         return check.claim
     text = _fmt(value, check.rule)
@@ -1199,11 +1241,117 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+class _Facts(dict):
+    """The measured facts a reason quotes; a fact the run lacks reads "(not measured)"."""
+
+    def __missing__(self, key: str) -> str:
+        return "(not measured)"
+
+
+def _median_text(values: Sequence[Any] | None, rule: str = "count") -> str | None:
+    if not values:
+        return None
+    numbers = [v for v in _numbers(values, float("nan")) if np.isfinite(v)]
+    if not numbers:
+        return None
+    return _fmt(float(np.median(numbers)), rule)
+
+
+def _span_text(pair: Sequence[float] | None, digits: int = 4) -> str | None:
+    return None if not pair else f"{pair[0]:.{digits}g} to {pair[1]:.{digits}g}"
+
+
+def case_facts(case: Case, record: Mapping[str, Any] | None,
+               figures: Mapping[str, list]) -> _Facts:
+    """The figures measured in the case that :data:`REASONS` quote, as text."""
+    facts = _Facts()
+    if record is None:
+        return facts
+    summary, extra = record["summary"], record.get("extra", {})
+    settings = extra.get("settings", {})
+
+    def put(key, value):
+        if value is not None:
+            facts[key] = value
+
+    put("goal_fraction", _median_text(figures.get("goal_fraction")
+                                      or figures.get("goal_fraction[h = 0.10]"), "success"))
+    entry = reference.REFERENCES.get(case.reference_key) or {}
+    if "goal_fraction" in entry:
+        put("goal_fraction_there", _fmt(entry["goal_fraction"], "success"))
+    put("episodes_to_90", _median_text(figures.get("episodes_to_90_level1")))
+    put("episodes_level1", _median_text(figures.get("episodes_level1")))
+    put("success_level1", _median_text(figures.get("success_level1"), "success"))
+    put("episodes_allowed", _median_text(figures.get("episodes_allowed")))
+    put("pseudo_goals_level1", _median_text(figures.get("pseudo_goals_level1")))
+    put("states_multi", _median_text(figures.get("states_multi")))
+    put("states_single", _median_text(figures.get("states_single")))
+    put("final_success", _median_text(figures.get("final_success"), "success"))
+    put("fitness_median", _median_text(figures.get("fitness"), "fitness"))
+    put("cd_range", _span_text(extra.get("cd_range"), 2))
+    put("cm_range", _span_text(extra.get("cm_range"), 2))
+    if extra.get("ridge_camber") is not None:
+        facts["ridge_camber"] = f"{extra['ridge_camber']:.2f} %"
+    rois = [f"level {j}: {figures[f'rois_level{j}'][0]}" for j in (2, 3)
+            if figures.get(f"rois_level{j}")]
+    if rois:
+        facts["rois"] = "regions per level " + ", ".join(rois)
+    field = (summary.get("problem_details") or {}).get("field")
+    if field and field.get("centres"):
+        facts["thermals"] = f"{len(field['centres'])} thermal(s) at " + "; ".join(
+            f"({x:.0f}, {y:.0f}) m" for x, y, *_ in field["centres"])
+    if "random_actions" in settings:
+        facts["random_actions"] = f"{100 * settings['random_actions']:.0f} %"
+    if "max_gene" in settings:
+        facts["max_gene"] = str(settings["max_gene"])
+    if "epsilon" in settings:
+        facts["epsilon"] = settings["epsilon"]
+    kind = settings.get("ga_fitness") or (record["summary"].get("runs") or [{}])[0].get(
+        "fitness_kind")
+    put("fitness_kind", f'"{kind}"' if kind else None)
+    low, high = figures.get("theta_min_after_5s"), figures.get("theta_max_after_5s")
+    if low and high:
+        facts["theta_range"] = f"{_median_text(low)} to {_median_text(high)} deg"
+    runs = summary.get("runs") or []
+    levels = [r.get("levels") or [] for r in runs]
+    if levels and levels[0] and "stored_numbers" in levels[0][-1]:
+        last = [lv[-1] for lv in levels if lv]
+        stored = np.median([lv["stored_numbers"] for lv in last])
+        corrections = np.median([lv.get("corrections", 0) for lv in last])
+        kept = np.median([sum(bool(k) for k in np.ravel(lv.get("kept_tables", [])))
+                          for lv in last])
+        facts["stored_breakdown"] = (f"{stored:.0f} numbers (median), with {corrections:.0f} "
+                                     f"corrected vertices and {kept:.0f} kept tables")
+    return facts
+
+
+def _agreement_reason(check: Check, values: Sequence[Any]) -> str | None:
+    """A GA choice's reason: chance only where the seeds disagree."""
+    if check.rule not in ("genome", "family"):
+        return None
+    chosen = _flat(values)
+    if check.rule == "family":
+        chosen = [verdicts.family_of(g) for g in chosen]
+    if not chosen:
+        return None
+    return "ga-ranked" if len(set(chosen)) == 1 else "ga-chance"
+
+
+def reason_text(keys: str | None, facts: Mapping[str, str]) -> str:
+    """The reasons ``keys`` (``"a+b"``) in words, filled in with the case's ``facts``."""
+    return " ".join(REASONS[k].format_map(facts) for k in _reason_keys(keys))
+
+
 def case_rows(case: Case, record: Mapping[str, Any] | None) -> list[dict[str, Any]]:
     """The report's rows of one case: per check the figure, the dissertation's value, our median
-    and range, the verdict and the likely reason; then the figures recorded for every case."""
+    and range, the verdict by its rule (:mod:`mgap_jax.verdicts`) with the measured fact it rests
+    on, and the likely reason, filled in with figures measured in the case; then the figures
+    recorded for every case. A better figure where the problems are not comparable
+    (:func:`comparability`) is judged ``not comparable``, with the measured reason."""
     figures = measure(record) if record is not None else {}
     quick = bool(record and record.get("quick")) and case.kind == "preset"
+    facts = case_facts(case, record, figures)
+    apart = comparability(case, figures) if record is not None else None
     rows = []
     for check in case.checks:
         value = dissertation_value(case, check)
@@ -1216,14 +1364,35 @@ def case_rows(case: Case, record: Mapping[str, Any] | None) -> list[dict[str, An
         if values is None:
             entry.update(values=None, median="not run" if record is None else "not measured",
                          range="-", verdict="not run" if record is None else "not measured",
-                         reason=None)
+                         reason=None, reason_text="", detail=None)
         else:
-            verdict = judge(check.rule, value, values, check.param)
-            median, spread = _measured_text(check.rule, values, missing)
-            reason = check.reason if verdict != "within" else None
+            outcome = verdicts.judge_detail(check.rule, value, values, check.param)
+            verdict, reason = outcome.verdict, None
+            if verdict == verdicts.BETTER and apart is not None:
+                verdict = verdicts.NOT_COMPARABLE
+            if verdict != verdicts.WITHIN:
+                keys = [k for k in _reason_keys(check.reason)]
+                chance = _agreement_reason(check, values)
+                if chance:
+                    keys.append(chance)
+                reason = "+".join(keys) or None
+            if check.rule == "thermals":  # the detail is "here a, b; there a, b"
+                median = (outcome.detail or "").split(";")[0].removeprefix("here ")
+                spread = "the same for every seed"
+            else:
+                median, spread = _measured_text(check.rule, values, missing)
+            if outcome.detail and check.rule not in ("genome", "family", "best", "thermals"):
+                spread = f"{spread} ({outcome.detail})"
+            row_facts = _Facts(facts)
+            if check.rule in ("genome", "family") and outcome.detail:
+                row_facts["choice_agreement"] = outcome.detail
+            text = reason_text(reason, row_facts) if reason else ""
+            if verdict == verdicts.NOT_COMPARABLE:
+                text = f"Not comparable: {apart}. {text}".strip()
             entry.update(values=_jsonable(list(values)), median=median, range=spread,
-                         verdict=verdict, reason=reason,
-                         quick=quick and verdict in ("better", "different"))
+                         verdict=verdict, reason=reason, reason_text=text,
+                         detail=outcome.detail,
+                         quick=quick and verdict != verdicts.WITHIN)
         rows.append(entry)
     judged = {check.figure for check in case.checks}
     for figure, label, rule in _RECORDED.get(record["kind"] if record else "", ()):
@@ -1232,7 +1401,8 @@ def case_rows(case: Case, record: Mapping[str, Any] | None) -> list[dict[str, An
             rows.append({"figure": figure, "label": label, "rule": None, "row": None,
                          "dissertation": None, "dissertation_text": "-", "qualitative": False,
                          "values": _jsonable(list(figures[figure])), "median": median,
-                         "range": spread, "verdict": "recorded", "reason": None})
+                         "range": spread, "verdict": "recorded", "reason": None,
+                         "reason_text": "", "detail": None})
     return rows
 
 
@@ -1392,7 +1562,7 @@ def markdown(data: Mapping[str, Any]) -> str:
             lines += ["| figure | dissertation | median | range over seeds | verdict | likely "
                       "reason |", "|---|---|---|---|---|---|"]
             for f in case["figures"]:
-                reason = " ".join(data["reasons"].get(k, "") for k in _reason_keys(f["reason"]))
+                reason = f.get("reason_text", "")
                 if f.get("quick"):
                     reason = f"--quick (reduced budgets){'; ' if reason else ''}{reason}"
                 lines.append(_table_row(f["label"], f["dissertation_text"], f["median"],
@@ -1409,16 +1579,11 @@ def markdown(data: Mapping[str, Any]) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (a temporary file renamed into place)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    """Write ``text`` to ``path`` atomically, with the umask's mode
+    (:func:`mgap_jax.results.write_file_atomically`)."""
+    from mgap_jax import results
+
+    results.write_file_atomically(path, text)
 
 
 def _spec(chapters: Sequence[str], seeds: int, quick: bool) -> dict[str, Any]:
@@ -1525,10 +1690,15 @@ def reproduce(chapters: Sequence[str], seeds: int, out: str | Path, *, quick: bo
                 shutil.rmtree(target)
             if progress is not None:
                 progress.case(case.name)
-            staging = Path(tempfile.mkdtemp(prefix=f".{case.name}.", dir=out / "cases"))
+            from mgap_jax import results
+
+            results.remove_stale(out / "cases", case.name)  # a killed run's staging
+            staging = Path(tempfile.mkdtemp(prefix=results.staging_prefix(case.name),
+                                            dir=out / "cases"))
             try:
                 record = runner(case, seeds, quick, staging, figures=figures, progress=progress)
                 _write_text(staging / "case.json", dumps_json(record))
+                results.apply_umask(staging)
                 os.replace(staging, target)
             except Exception as error:  # noqa: BLE001 - one failed case must not stop the rest
                 shutil.rmtree(staging, ignore_errors=True)

@@ -7,7 +7,8 @@ Every grid point is run for every seed. Values of the keys in
 change what is compiled: all points that differ only in them are one *group*, learned as one
 batch of runs by :func:`mgap_jax.driver.run`. Any other key (spacing, ``gf``, levels, budget,
 goal, PC thresholds) starts a new group. A run of a sweep equals the single run of its
-configuration and seed.
+configuration and seed. The seeds are ``--seeds`` from ``run.seed`` on, the same for every
+point: ``run.seed`` and ``run.seeds`` are refused as grid keys.
 
 A sweep directory holds ``sweep.json`` (what was asked: the configuration, the grid, the seeds),
 ``groups/NNNN.json`` (one per finished group, written atomically as soon as it is done, so an
@@ -30,8 +31,6 @@ import csv
 import io
 import itertools
 import json
-import os
-import tempfile
 import time
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -42,11 +41,19 @@ from typing import Any
 import numpy as np
 
 from mgap_jax import config as config_module
-from mgap_jax import driver, results
-from mgap_jax.config import Config, ConfigError
+from mgap_jax import driver, limits, results
+from mgap_jax.config import SEED_MAX, Config, ConfigError
+from mgap_jax.limits import INT32_MAX
 
 MAX_RUNS = 10_000
 _SECTIONS = ("learning", "aag", "pc", "ga", "budget", "run", "problem")
+#: Keys that cannot vary over a grid: a sweep's seeds are ``--seeds`` from ``run.seed`` on,
+#: the same for every grid point (every other ``run.*`` key starts a group of its own).
+_NOT_GRID_KEYS = {
+    "run.seed": "the seeds come from --seeds (run.seed onwards, the same for every point); "
+                "set run.seed in the config",
+    "run.seeds": "the seeds come from --seeds (the same for every point)",
+}
 
 
 def _short_names() -> dict[str, str]:
@@ -87,6 +94,9 @@ def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
             if name not in known:
                 raise ConfigError(f"--grid {key}: unknown key {full} (expected one of "
                                   f"{', '.join(f'{section}.{k}' for k in sorted(known))})")
+        if full in _NOT_GRID_KEYS:
+            raise ConfigError(f"--grid {key}: {full} cannot be a grid key: "
+                              f"{_NOT_GRID_KEYS[full]}")
         parts = _split_values(values)
         if full in grid:
             raise ConfigError(f"--grid {key}: given twice")
@@ -127,6 +137,7 @@ def point_config(config: Config, point: Mapping[str, Any]) -> Config:
         changes.setdefault(section, {})[name] = value
     changed = config.replace(**changes)
     if "problem" in changes:
+        limits.check_run(changed, runs=1)  # before the problem builds its tables
         driver.build_problem(changed)  # the problem validates its own keys
     return changed
 
@@ -156,15 +167,9 @@ def _spec(config: Config, grid, seeds) -> dict[str, Any]:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as stream:
-            stream.write(results.dumps_json(data))
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    """Atomically, with the umask's mode; a killed writer's temporary file of ``path`` is
+    removed first (:func:`mgap_jax.results.write_file_atomically`)."""
+    results.write_file_atomically(path, results.dumps_json(data))
 
 
 def _rows_of(result, point_index: Sequence[int], point_list, seeds_of_runs, wall: float):
@@ -225,6 +230,7 @@ def _open_directory(directory: Path | None, spec: dict[str, Any], n_groups: int,
     payload: dict[str, Any] = {"error": None, "finished": {}}
     if leader and directory is not None:
         try:
+            _check_out(directory)
             spec_path = directory / "sweep.json"
             if spec_path.is_file():
                 if json.loads(spec_path.read_text()) != json.loads(results.dumps_json(spec)):
@@ -244,6 +250,13 @@ def _open_directory(directory: Path | None, spec: dict[str, Any], n_groups: int,
     if payload["error"] is not None:
         raise FileExistsError(payload["error"])
     return {int(g): data for g, data in payload["finished"].items()}
+
+
+def _check_out(directory: Path) -> None:
+    """Refuse a sweep directory that is a file or cannot be written (before any work)."""
+    if directory.exists() and not directory.is_dir():
+        raise FileExistsError(f"--out: {directory} exists and is not a directory")
+    results.check_writable(directory / "sweep.json", "--out")
 
 
 def _share(n_runs: int, index: int, count: int) -> range:
@@ -267,22 +280,34 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
     grid = {k: list(v) for k, v in grid.items()}
     if not grid or any(not v for v in grid.values()):
         raise ConfigError("--grid: expected at least one value per key (an empty grid)")
-    if seeds < 1:
-        raise ConfigError(f"--seeds: expected a positive number of seeds, got {seeds}")
+    for key in grid:
+        if key in _NOT_GRID_KEYS:
+            raise ConfigError(f"--grid {key}: cannot be a grid key: {_NOT_GRID_KEYS[key]}")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= INT32_MAX:
+        raise ConfigError(f"--seeds: expected a positive number of seeds (at most "
+                          f"{INT32_MAX}), got {seeds}")
+    if config.run.seed + seeds - 1 > SEED_MAX:
+        raise ConfigError(f"--seeds: expected run.seed + --seeds - 1 <= {SEED_MAX} (32-bit "
+                          f"seeds), got {config.run.seed} + {seeds} - 1")
+    directory = Path(out) if out is not None else None
+    index_of_process, processes = _processes()
+    if directory is not None and processes == 1:  # several: process 0 checks it, below
+        _check_out(directory)
     point_list = points(grid)
     total_runs = len(point_list) * seeds
     if total_runs > max_runs and not force:
         raise ConfigError(f"--grid: {total_runs} runs exceed --max-runs {max_runs} "
                           "(pass --force to run them)")
     configs = [point_config(config, p) for p in point_list]
-    seed_values = [config.run.seed + s for s in range(seeds)]
     order: dict[str, list[int]] = {}
     for i, c in enumerate(configs):
         order.setdefault(_group_key(c), []).append(i)
     groups = list(order.values())
 
-    directory = Path(out) if out is not None else None
-    index_of_process, processes = _processes()
+    for members in groups:  # each process learns its share of a group's runs as one batch
+        share = -(-len(members) * seeds // processes)
+        limits.check_run(configs[members[0]], runs=share, seeds_key="--seeds")
+    seed_values = [config.run.seed + s for s in range(seeds)]
     leader = index_of_process == 0
     finished = _open_directory(directory, _spec(config, grid, seed_values), len(groups), leader)
 
@@ -487,10 +512,7 @@ def save(result: SweepResult, directory: str | Path, *, figures: bool = True) ->
     data = summary(result)
     _write_json(directory / "runs.json", result.rows)
     _write_json(directory / "summary.json", data)
-    fd, temporary = tempfile.mkstemp(dir=directory, prefix=".runs.csv.", suffix=".tmp")
-    with os.fdopen(fd, "w") as stream:
-        stream.write(csv_text(result))
-    os.replace(temporary, directory / "runs.csv")
+    results.write_file_atomically(directory / "runs.csv", csv_text(result))
     names = draw_all(result, directory) if figures else []
-    (directory / "report.md").write_text(markdown(data, names))
+    results.write_file_atomically(directory / "report.md", markdown(data, names))
     return directory

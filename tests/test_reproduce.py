@@ -44,7 +44,7 @@ def _row(rows, label):
 
 def test_every_spec_results_row_is_answered_by_a_case_with_a_check():
     keys = [row.key for row in reproduce.SPEC_ROWS]
-    assert len(keys) == len(set(keys)) == 29
+    assert len(keys) == len(set(keys)) == 34
     answered = {}
     for case in reproduce.CASES:
         assert case.chapter in reproduce.CHAPTERS
@@ -83,11 +83,20 @@ def test_the_report_of_a_learning_run_lines_its_figures_up_with_the_dissertation
     assert _row(rows, "episodes allowed") == ("15000", "15000", "15000 to 15000", "within", None)
     assert _row(rows, "reduction against the episodes allowed") == (
         "89.0 %", "90.7 %", "88.0 % to 92.0 %", "within", None)
-    assert _row(rows, "level 2 regions") == ("0-200 x 500-700", "0-200 x 500-700",
-                                             "the same for every seed", "within", None)
-    assert _row(rows, "level 3 regions")[3] == "different"  # 160 m: 20 m past 140 m
     recorded = [r for r in rows if r["verdict"] == "recorded"]
     assert [r["label"] for r in recorded] == ["final success (multi-resolution controller)"]
+    # the regions are the one-thermal MGAP case's (X.C.1.c), matched box by box
+    rows = reproduce.case_rows(reproduce.case_named("thermal-2d-mgap"), _thermal_record())
+    assert _row(rows, "level 2 regions") == (
+        "0-200 x 500-700", "0-200 x 500-700", "the same for every seed (1 of 1 matched (IoU "
+        "1.00); 0 of ours unmatched, 0 larger than a coarse cell)", "within", None)
+    assert _row(rows, "level 3 regions")[3] == "within"  # 40-160 x 540-640: IoU 0.83
+    record = _thermal_record()
+    for run in record["summary"]["runs"]:
+        run["levels"][2]["rois"][0]["upper"] = [300.0, 640.0]  # IoU 100 / 260
+    record["summary"]["levels"] = record["summary"]["runs"][0]["levels"]
+    rows = reproduce.case_rows(reproduce.case_named("thermal-2d-mgap"), record)
+    assert _row(rows, "level 3 regions")[3] == "different"
 
 
 def test_verdict_rules_at_their_edges():
@@ -103,8 +112,8 @@ def test_verdict_rules_at_their_edges():
     assert judge("success", 0.99, [0.975]) == "within"
     assert judge("success", [0.92, 0.96], [1.0, 0.99]) == "better"
     assert judge("success", [0.92, 0.96], [0.85, 0.8]) == "different"
-    assert judge("at_most", 0.3, [0.2, 0.25, None]) == "within"  # the median kept it
-    assert judge("at_most", 0.3, [0.2, None, None]) == "different"
+    assert judge("at_most", 0.3, [0.2, 0.25, None]) == "different"  # one of three fell
+    assert judge("at_most", 0.3, [0.2, 0.25, 0.3]) == "within"
     assert judge("about", -1.0, [-1.4]) == "within"
     assert judge("about", 8.0, [3.0]) == "different"
     assert judge("fitness", 6.48e-29, [1e-27, 3e-26]) == "within"  # both at round-off
@@ -112,7 +121,7 @@ def test_verdict_rules_at_their_edges():
     assert judge("fitness", 1.34e-26, [1.0e-6]) == "different"
     assert judge("genome", "0000010", ["0000010", "0000011", "0000010"]) == "within"
     assert judge("family", "linear RBF", [["1001111", "1011111"], ["1001110", "1001111"]]) \
-        == "within"
+        == "within"  # three linear of four
     assert judge("fails", None, [0.5, 0.7]) == "within"
     assert judge("partial", None, [0.99]) == "better"
     assert judge("ran", None, [0.9]) == "better"
@@ -140,16 +149,17 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
                 "quick": False, "wall_seconds": 5.0, "extra": {},
                 "summary": {"runs": runs, "episodes_per_level": 5000, "levels": [{}, {}, {}]}}
     rows = reproduce.case_rows(reproduce.case_named("pendulum-aag"), pendulum)
-    assert _row(rows, "max |theta| after 5 s of 300 s (deg)") == ("<= 0.3", "0.25", "0.2 to fell",
-                                                                  "within", None)
-    assert _row(rows, "max |theta_dot| after 5 s (deg/s)") == ("<= 0.5", "0.6", "0.4 to fell",
-                                                               "different", "pendulum")
+    # one of three fell: a bound needs 7 of 8 (here 3 of 3) seeds
+    assert _row(rows, "max |theta| after 5 s of 300 s (deg)") == (
+        "<= 0.3", "0.25", "0.2 to fell (2 of 3 seeds keep it)", "different", "pendulum")
+    assert _row(rows, "max |theta_dot| after 5 s (deg/s)") == (
+        "<= 0.5", "0.6", "0.4 to fell (1 of 3 seeds keep it)", "different", "pendulum")
     assert _row(rows, "runs that fell within 300 s") == ("<= 0", "1", "one value", "different",
                                                          "pendulum")
     text = reproduce.markdown(reproduce.report({"pendulum-aag": pendulum},
                                                [reproduce.case_named("pendulum-aag")], {}))
-    assert "| max \\|theta\\| after 5 s of 300 s (deg) | <= 0.3 | 0.25 | 0.2 to fell | within " \
-        "|  |" in text
+    assert "| max \\|theta\\| after 5 s of 300 s (deg) | <= 0.3 | 0.25 | 0.2 to fell (2 of 3 " \
+        "seeds keep it) | different | The pendulum's" in text
 
     variants = [{"name": h, "non_goal_states": n} for h, n in
                 zip(reproduce._SPACINGS, (3379, 530, 150, 45), strict=True)]
@@ -167,8 +177,9 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
     assert _row(rows, "non-goal states, h = 0.50") == ("153", "150", "one value", "within", None)
     assert _row(rows, "annealed epsilon, h = 1.00: episodes to 95 % success") == (
         "200", "500", "400 to 600", "different", "goal-region")
+    # fewer episodes, but the variants' goal fraction is not known: not comparable
     assert _row(rows, "annealed epsilon: episodes until every spacing reaches 95 %") == (
-        "800", "500", "400 to 600", "better", "goal-region")
+        "800", "500", "400 to 600", "not comparable", "goal-region")
     assert _row(rows, "the fastest exploration schedule") == (
         "anneal epsilon", "anneal epsilon", "medians over the seeds", "within", None)
     for row in results:  # every schedule at its first pause: a tie, which includes annealing
@@ -176,7 +187,7 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
     rows = reproduce.case_rows(reproduce.case_named("airfoil-spacing"), study)
     assert _row(rows, "the fastest exploration schedule")[1:4] == (
         "100 % exploration, anneal epsilon, anneal epsilon and gamma (tied)",
-        "medians over the seeds", "within")
+        "medians over the seeds", "different")  # a tie is no match
 
 
 def test_a_report_and_its_markdown_from_a_fixed_set_of_records():
@@ -186,8 +197,9 @@ def test_a_report_and_its_markdown_from_a_fixed_set_of_records():
                                                            "quick": False}},
                             failures={"thermal-2d-pc": "ValueError: boom"})
     first, second = data["cases"]
-    assert first["verdicts"] == {"within": 5, "better": 0, "different": 2}
-    assert second["verdicts"] == {"within": 0, "better": 0, "different": 0, "not run": 2}
+    assert first["verdicts"] == {"within": 5, "better": 0, "different": 2, "not comparable": 0}
+    assert second["verdicts"] == {"within": 0, "better": 0, "different": 0, "not comparable": 0,
+                                  "not run": 2}
     rows = {r["key"]: r for r in data["spec_rows"]}
     assert rows["ch10/one-aag-pc"]["cases"][0]["case"] == "thermal-2d"
     assert rows["ch10/one-pc"]["cases"][0]["verdicts"] == {"not run": 2}
