@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -30,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mgap_jax import controller as controller_module
+from mgap_jax import limits
 from mgap_jax import policy as pc
 from mgap_jax import qlearning as ql
 from mgap_jax import regions as roi
@@ -425,11 +427,9 @@ def run(config: Config, *, problem: GridProblem | None = None,
       from random non-goal starts in the whole space.
     """
     started = time.perf_counter()
-    from mgap_jax import limits  # the first level's arrays, before the problem builds tables
-
-    limits.check_run(config, runs=config.run.seeds if seeds is None else len(seeds),
-                     box=None if problem is None else (problem.lower, problem.upper,
-                                                       problem.spacing))
+    limits.check_run(  # the first level's arrays, before the problem builds tables
+        config, runs=config.run.seeds if seeds is None else len(seeds),
+        box=None if problem is None else (problem.lower, problem.upper, problem.spacing))
     problem = problem if problem is not None else build_problem(config)
     _dtype(config)
     if seeds is None:
@@ -465,6 +465,7 @@ def run(config: Config, *, problem: GridProblem | None = None,
 
     levels: list[LevelRecord] = []
     current = [first]
+    stopped_early = None
     for level in range(1, n_levels + 1):
         records = learn_level(config, problem, level, current, seeds,
                               policy_source=policy_source, progress=progress, params=per_run)
@@ -497,6 +498,12 @@ def run(config: Config, *, problem: GridProblem | None = None,
                     children.append(candidate)
         if not children:
             break
+        refused = limits.level_fits(config, level + 1, [c.grid.size for c in children],
+                                    runs=n_runs, ndim=problem.ndim)
+        if refused is not None:  # keep the levels learned, say why there are no more
+            warnings.warn(refused, limits.LevelMemoryWarning, stacklevel=2)
+            stopped_early = refused
+            break
         current = children
 
     finest = tuple(h * gf ** (n_levels - 1) for h in problem.spacing)
@@ -510,6 +517,8 @@ def run(config: Config, *, problem: GridProblem | None = None,
         components=config.components,
         extra={"finest_spacing": finest, "summary": {"finest_spacing": list(finest)}},
     )
+    if stopped_early is not None:
+        result.extra["summary"]["stopped_early"] = stopped_early
     final_keys = _keys(seeds, 0, 0, 0, 2)
     final = {"n_starts": config.run.final_rollouts, "random_actions": config.pc.random_actions}
     tables = controller_module.Controller.from_result(result)

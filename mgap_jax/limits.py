@@ -27,6 +27,10 @@ class MemoryLimitError(ValueError):
     """An estimate over the ceiling; its message is one line naming the key."""
 
 
+class LevelMemoryWarning(UserWarning):
+    """A later level would not fit under the ceiling: the run keeps the levels it learned."""
+
+
 def parse_size(text: str) -> int:
     """``"512M"``, ``"2G"``, ``"1.5GiB"``, ``"1000000"`` -> bytes.
 
@@ -283,3 +287,41 @@ def estimate_fit(n_points: float, ndim: int, *, max_gene: int = 15,
 def pdist_bytes(m: float) -> float:
     """The condensed distance matrix of ``m`` points: ``8 m (m - 1) / 2`` bytes."""
     return 4.0 * float(m) * (float(m) - 1.0)
+
+
+def estimate_level(config, sizes, *, runs: int, ndim: int) -> float:
+    """Bytes of a later level whose regions have ``sizes`` vertices, for ``runs`` runs: the
+    regions share one padded vertex count (the next power of two of the largest), so each run
+    holds ``R Vb (A (8 + 3 d) + 16)`` bytes of tables beside ``R (chunk 8 + 64 rollouts)`` of
+    random numbers and rollouts; shared, ``(128 + 64 N)`` bytes per vertex; with the GA, the
+    largest region's design matrices (:func:`estimate_fit`)."""
+    sizes = [float(s) for s in sizes]
+    if not sizes:
+        return 0.0
+    regions = len(sizes)
+    padded = _bucket(max(sizes))
+    actions = 2 * ndim
+    size = 8 if config.run.dtype == "float64" else 4
+    per_run = regions * (padded * (actions * (_HOST_Q_BYTES + _DEVICE_COPIES * size)
+                                   + _PER_VERTEX_RUN)
+                         + config.learning.chunk * 8.0 + config.pc.rollouts * _PER_ROLLOUT)
+    total = runs * per_run + sum(sizes) * (_PER_VERTEX + _PER_VERTEX_AXIS * ndim)
+    if config.ga.enabled:
+        total += estimate_fit(max(sizes), ndim, max_gene=config.ga.max_gene,
+                              max_basis=config.ga.max_basis or None)[0]
+    return total
+
+
+def level_fits(config, level: int, sizes, *, runs: int, ndim: int) -> str | None:
+    """``None`` when level ``level``'s regions (``sizes`` vertices each) fit under
+    :func:`ceiling`, else one line saying why the run stops before it (the levels learned so
+    far are kept: a later level's regions come from the pseudo-goals and cannot be estimated
+    before the run)."""
+    estimate = estimate_level(config, sizes, runs=runs, ndim=ndim)
+    limit = ceiling()
+    if estimate <= limit:
+        return None
+    source = f"{ENV}={os.environ[ENV]}" if os.environ.get(ENV) else "available now"
+    return (f"aag.levels: level {level}'s {len(sizes)} regions ({_count(sum(sizes))} vertices) "
+            f"need about {human(estimate)}, more than the {human(limit)} {source}; the run "
+            f"stops after level {level - 1} and keeps it")

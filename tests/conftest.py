@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import atexit
+import gc
 import os
+import shutil
+import tempfile
 
+import jax
 import numpy as np
 import pytest
 
@@ -14,6 +19,26 @@ from mgap_jax.problem import Goal, GridProblem
 # The command's persistent compilation cache stays off in tests (cli.main runs in-process here
 # and would otherwise write to the user's cache); test_cli checks it separately.
 os.environ.setdefault("MGAP_CACHE_DIR", "")
+
+# The suite's own persistent compilation cache, in a temporary directory removed at the end: the
+# same program (a wing mesh's solver, a learning block) is compiled by several test modules, and
+# their compiled programs are released after each module (below), so a later module reads the
+# executable back instead of compiling it again.
+_XLA_CACHE = tempfile.mkdtemp(prefix="mgap-tests-xla-")
+atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
+jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Each test module's compiled programs are released after it: the whole suite in one
+    process would otherwise keep thousands of XLA executables, each holding its own memory
+    mappings, until the process reaches the kernel's map limit (``vm.max_map_count``, 65,530)
+    and XLA's next compilation crashes (seen in ``test_wing`` after about 560 tests)."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 class BowlProblem(GridProblem):

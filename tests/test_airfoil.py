@@ -78,6 +78,7 @@ def test_bad_settings_name_the_key(keys, match):
         _problem(**keys)
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_a_level_table_is_computed_once_and_cached(monkeypatch):
     from mgap_jax.envs import panel2d
 
@@ -103,6 +104,7 @@ def test_a_level_table_is_computed_once_and_cached(monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # a whole airfoil AAG + PC run
 def test_airfoil_aag_pc_regions_follow_the_cl_ridge():
     config = presets.load("airfoil-aag-pc")
     problem = driver.build_problem(config)

@@ -8,6 +8,7 @@ import pytest
 from mgap_jax import approximation, cli
 
 
+@pytest.mark.slow  # about 17 s on 2 cores
 def test_the_quadratic_illustration_is_fitted_to_round_off(x64):
     # Ch. IV.C: y = 2x^2 + x - 3 on 101 points in [0, 10].
     x = np.linspace(0.0, 10.0, 101)
@@ -21,6 +22,7 @@ def test_the_quadratic_illustration_is_fitted_to_round_off(x64):
     assert result.parameters > 0
 
 
+@pytest.mark.slow  # about 12 s on 2 cores
 def test_mgap_fit_reads_a_csv_and_prints_json(tmp_path, capsys, x64):
     x = np.linspace(-1.0, 1.0, 41)
     y = 3.0 * x - 0.5
@@ -45,9 +47,9 @@ def test_bad_data_files_are_one_line_errors(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("case", [
-    "quadratic",
+    pytest.param("quadratic", marks=pytest.mark.slow),  # about 20 s on 2 cores
     # about 2.5 minutes (1,681 points); `mgap reproduce --quick` fits the same data in CI
-    pytest.param("rosenbrock", marks=pytest.mark.slow)])
+    pytest.param("rosenbrock", marks=[pytest.mark.slow, pytest.mark.long])])
 def test_with_noise_the_best_fitness_is_the_noise_variance(case, x64):
     # Ch. IV.C with N(0, 0.001) noise: no family can fit the noise, so the best mean squared
     # error lies near its variance, 1e-6 (the range: 0.5e-6 to 2e-6).

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import resource
-import time
 
 import numpy as np
 import pytest
@@ -210,6 +208,7 @@ def test_nested_families_on_rank_deficient_grid_data_match_numpy_lstsq(x64):
                                        atol=1e-13 * np.mean(y**2), err_msg=f"{family} {b}")
 
 
+@pytest.mark.slow  # about 15 s on 2 cores
 def test_fitness_plan_matches_numpy_lstsq(x64):
     """The plan's projections (bases factorised once, then one product per batch) against
     numpy's truncated least squares: an 11 x 11 grid (nested families rank deficient at high
@@ -238,6 +237,7 @@ def test_fitness_plan_matches_numpy_lstsq(x64):
     np.testing.assert_array_equal(table[:, interpolation], one_shot[:, interpolation])
 
 
+@pytest.mark.slow  # about 8 s on 2 cores
 def test_fitness_plan_float32_agrees_with_fitness_tables():
     """float32 data on a 3-D grid with wide RBF designs (more centres than points, some of
     full rank and some not at float32's cut-off), caps and a size penalty: the same table as
@@ -303,6 +303,7 @@ def test_chapter_iv_quadratic(x64):
     assert table[B.genome_index("0000001")] > 1.0
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_chapter_iv_rosenbrock(x64):
     g = np.linspace(-2, 2, 41)
     p = np.array(list(itertools.product(g, g)))
@@ -353,6 +354,7 @@ def test_large_genomes_capped_without_building():
     assert np.isinf(table[_index(6, 15)])
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_zero_extent_axis_gives_no_nan():
     rng = np.random.default_rng(10)
     x = np.c_[rng.uniform(0, 1, 30), np.full(30, 2.5)].astype(np.float32)
@@ -381,24 +383,3 @@ def test_bad_input_errors_name_the_cause():
         B.fit(x, y, 200)
     with pytest.raises(ValueError, match="points must have shape"):
         B.fit(x, y, 3).predict(np.zeros((4, 3)))
-
-
-# ------------------------------------------------------------------------------ timing (printed)
-
-
-@pytest.mark.slow
-def test_print_timings():
-    rng = np.random.default_rng(12)
-    for n, ndim, max_gene in [(8129, 2, 15), (1000, 4, 6)]:
-        x = rng.uniform(-1, 1, (n, ndim)).astype(np.float32)
-        y = np.sin(3 * x).sum(1).astype(np.float32)
-        t0 = time.perf_counter()
-        B.fitness_table(x, y, max_gene=max_gene).block_until_ready()
-        t1 = time.perf_counter()
-        B.fitness_table(x, y + 1, max_gene=max_gene).block_until_ready()
-        t2 = time.perf_counter()
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        print(
-            f"\n{n} points {ndim}-D max_gene={max_gene}: first call {t1 - t0:.2f} s, "
-            f"second {t2 - t1:.2f} s, peak RSS so far {rss:.0f} MB"
-        )

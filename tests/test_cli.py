@@ -102,11 +102,12 @@ def test_the_installed_command_runs_and_writes_a_run_directory(tmp_path):
 def test_the_command_keeps_a_persistent_compilation_cache(tmp_path, monkeypatch):
     import jax
 
-    previous = jax.config.jax_compilation_cache_dir
+    previous = jax.config.jax_compilation_cache_dir  # the suite's own (conftest)
     try:
+        jax.config.update("jax_compilation_cache_dir", None)
         monkeypatch.setenv("MGAP_CACHE_DIR", "")
         cli._enable_compilation_cache()
-        assert jax.config.jax_compilation_cache_dir == previous  # empty: off
+        assert jax.config.jax_compilation_cache_dir is None  # empty: off
         monkeypatch.setenv("MGAP_CACHE_DIR", str(tmp_path / "xla"))
         cli._enable_compilation_cache()
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
@@ -132,6 +133,7 @@ learning = [{name = "random"}, {name = "annealed", epsilon_end = 0.1}]
 """
 
 
+@pytest.mark.slow  # about 10 s on 2 cores
 def test_a_study_runs_as_one_command_and_replots(tmp_path, capsys):
     out = tmp_path / "study"
     assert cli.main(["run", _write(tmp_path, STUDY), "--out", str(out)]) == 0

@@ -8,6 +8,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 SCRIPT = textwrap.dedent("""
     import sys
@@ -41,6 +42,7 @@ def _run(tmp_path, devices: int):
     return np.load(out)
 
 
+@pytest.mark.slow  # about 32 s on 2 cores
 def test_one_and_two_devices_give_identical_runs_and_sweeps(tmp_path):
     one, two = _run(tmp_path, 1), _run(tmp_path, 2)
     assert int(one["devices"]) == 1 and int(two["devices"]) == 2

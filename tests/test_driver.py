@@ -56,6 +56,7 @@ def test_refined_levels_start_from_the_coarse_values(bowl):
         np.testing.assert_array_equal(child.goal, np.abs(metric) <= bowl.goal_range(2, 0.5))
 
 
+@pytest.mark.slow  # about 8 s on 2 cores
 def test_a_batch_of_seeds_equals_each_seed_alone(bowl):
     batch = driver.run(_config(run={"seed": 5, "seeds": 3}), problem=bowl)
     for b in range(3):
@@ -68,6 +69,7 @@ def test_a_batch_of_seeds_equals_each_seed_alone(bowl):
         assert alone.final_success[0] == batch.final_success[b]
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_summary_has_the_contract_keys(bowl, tmp_path):
     result = driver.run(_config(run={"seeds": 2}), problem=bowl)
     data = results.summary(result)
@@ -94,7 +96,7 @@ def _thermal_with_small_budget(name):
 @pytest.mark.parametrize(
     "name",
     [
-        "thermal-2d",
+        pytest.param("thermal-2d", marks=pytest.mark.slow),  # about 9 s on 2 cores
         pytest.param("thermal-2d-multi", marks=pytest.mark.slow),
         pytest.param("thermal-3d", marks=pytest.mark.slow),
     ],

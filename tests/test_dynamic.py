@@ -33,6 +33,7 @@ def test_presets_build_the_cases_of_chapter_vii():
     assert band.tolist() == [True, False]
 
 
+@pytest.mark.slow  # about 14 s on 2 cores
 def test_a_run_equals_the_library_learner_and_reports_the_300_s_simulation(tmp_path):
     config = _small()
     problem = driver.build_problem(config)
@@ -69,6 +70,7 @@ def test_a_run_equals_the_library_learner_and_reports_the_300_s_simulation(tmp_p
         np.testing.assert_array_equal(mine.q, loaded.q)
 
 
+@pytest.mark.slow  # about 9 s on 2 cores
 def test_the_command_runs_simulates_and_replots(tmp_path, capsys):
     out = tmp_path / "q"
     config = tmp_path / "q.toml"

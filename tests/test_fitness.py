@@ -43,6 +43,7 @@ def _loo_linear_interpolation_1d(x, y, b):
     return float(np.mean(np.square(errors)))
 
 
+@pytest.mark.slow  # about 6 s on 2 cores
 def test_press_of_least_squares_equals_n_refits(x64):
     rng = np.random.default_rng(0)
     x = np.sort(rng.uniform(-1.0, 2.0, 30))
@@ -53,6 +54,7 @@ def test_press_of_least_squares_equals_n_refits(x64):
                                    rtol=1e-8)
 
 
+@pytest.mark.slow  # about 8 s on 2 cores
 def test_press_of_interpolation_equals_n_refits(x64):
     rng = np.random.default_rng(1)
     x = rng.uniform(0.0, 4.0, 40)
@@ -63,6 +65,7 @@ def test_press_of_interpolation_equals_n_refits(x64):
                                    rtol=1e-10)
 
 
+@pytest.mark.slow  # about 38 s on 2 cores
 def test_the_plan_gives_the_compiled_tables(x64):
     rng = np.random.default_rng(2)
     x = rng.uniform(-1, 1, (80, 2))
@@ -87,6 +90,7 @@ def _loo_min_norm(phi, y):
     return float(np.mean(np.square(errors)))
 
 
+@pytest.mark.slow  # about 30 s on 2 cores
 def test_interpolants_are_judged_by_their_left_out_points(x64):
     """As many unknowns as points: exact on the data (Eq. 4.8 would call them perfect), so
     their fitness is the minimum-norm fit's error on each point refitted without it (n numpy
@@ -115,6 +119,7 @@ def test_interpolants_are_judged_by_their_left_out_points(x64):
     assert B.n_basis(best, 1) < len(x)  # here a smaller fit predicts the left-out points best
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_policy_fitness_counts_the_greedy_actions_kept(x64):
     """A reference in numpy: one shared degree-1 polynomial for four action tables; the
     fraction of points whose argmax differs from the table's, fitted and left out."""
@@ -236,6 +241,7 @@ def _total_degree_columns(t, order, trigonometric):
     return np.column_stack(out)
 
 
+@pytest.mark.slow  # about 26 s on 2 cores
 def test_the_default_generalizes_in_2d(x64):
     """The issue's example and three more functions, with and without noise, 200 points: the
     default choice against every polynomial and trigonometric genome fitted in plain numpy
@@ -270,13 +276,15 @@ def test_the_default_generalizes_in_2d(x64):
     _assert_generalizes(rows)
 
 
-@pytest.mark.slow  # about 10 minutes: every genome fitted on 1-4-D data sets of 50-2,000 points
+@pytest.mark.slow
+@pytest.mark.long  # about 10 minutes: every genome fitted on 1-4-D data sets of 50-2,000 points
 @pytest.mark.parametrize("ndim,n,max_gene", [
     (1, 50, 15), (1, 2000, 15), (2, 600, 15), (3, 400, 8), (4, 800, 6)])
 def test_the_default_generalizes_in_1_to_4_dimensions(x64, ndim, n, max_gene):
     _assert_generalizes(_held_out_check(ndim, n, max_gene))
 
 
+@pytest.mark.slow  # about 30 s on 2 cores
 def test_eq_4_8_picks_an_interpolant_that_is_poor_off_the_data(x64):
     """The check above can fail: the dissertation's fitness loses it on the same data."""
     rng = np.random.default_rng(0)

@@ -33,6 +33,7 @@ def _keys(n_runs, n_regions=1):
     return driver._item_keys(list(range(n_runs)), 1, n_regions, 0, 0)
 
 
+@pytest.mark.slow  # about 25 s on 2 cores
 def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
     """With ``fitness = "press"`` the pause's action values are, per action, the standalone fit
     of the chosen genome to the region's current values, and its reported fitness is that
@@ -65,6 +66,7 @@ def test_pause_policy_is_the_fit_of_the_learned_values(bowl):
     assert fit.data_points == len(x)
 
 
+@pytest.mark.slow  # about 21 s on 2 cores
 def test_corrections_keep_the_tables_greedy_actions_and_are_counted(bowl):
     """The final controller's greedy action is the table's at every learnable vertex; the
     stored numbers are the fits' plus two per corrected vertex, or the table's pairs."""
@@ -126,6 +128,7 @@ def test_a_level_learns_from_earlier_levels_except_where_a_finer_region_covers(b
     assert [f.ndim for f in fit.fits[1][0]] == [2, 2, 2, 2]
 
 
+@pytest.mark.slow  # about 12 s on 2 cores
 def test_by_default_the_pseudo_goals_are_data_too(bowl):
     source = GAPolicy(_config(), seeds=[0])
     grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
@@ -136,6 +139,7 @@ def test_by_default_the_pseudo_goals_are_data_too(bowl):
     np.testing.assert_array_equal(source._points, grid.vertices())
 
 
+@pytest.mark.slow  # about 13 s on 2 cores
 def test_runs_that_stopped_keep_the_fits_of_their_last_pause(bowl):
     source = GAPolicy(_config(ga={"fitness": "press", "corrections": False}), seeds=[0, 1])
     grid = Grid.make((0.0, 0.0), (8.0, 6.0), (1.0, 1.0))
@@ -160,6 +164,7 @@ def mgap_run():
     return driver.run(config, problem=BowlProblem())
 
 
+@pytest.mark.slow  # about 24 s on 2 cores
 def test_mgap_run_records_genomes_and_stored_numbers(mgap_run):
     result = mgap_run
     assert result.components == ["PC", "AAG", "GA"]
@@ -191,6 +196,7 @@ def test_mgap_run_records_genomes_and_stored_numbers(mgap_run):
         assert region.q_approx.shape == region.q.shape
 
 
+@pytest.mark.slow  # about 54 s on 2 cores with the module's MGAP run
 def test_pc_and_the_final_controller_use_the_approximations(mgap_run):
     result = mgap_run
     keys = driver._keys(result.seeds, 0, 0, 0, 2)
@@ -229,6 +235,7 @@ def test_pc_judges_the_policy_source_not_the_tables(bowl):
     assert learned.regions[0].success[0] > 0.9
 
 
+@pytest.mark.slow  # about 54 s on 2 cores with the module's MGAP run
 def test_mgap_run_directory_round_trip(mgap_run, tmp_path):
     path = results.save(mgap_run, tmp_path / "run", figures=False)
     loaded = results.load(path)
@@ -286,6 +293,7 @@ def test_every_preset_loads_and_the_ga_presets_are_as_named():
 
 
 @pytest.mark.slow
+@pytest.mark.long  # a whole thermal-2d-mgap run
 def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
     from mgap_jax import presets
 
@@ -303,6 +311,7 @@ def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
     assert data["greedy_agreement"] > 0.9
 
 
+@pytest.mark.slow  # about 54 s on 2 cores with the module's MGAP run
 def test_controller_path_is_the_rollout_step_by_step(mgap_run):
     control = controller.Controller.from_result(mgap_run, source="table")
     first = mgap_run.levels[0].regions[0]

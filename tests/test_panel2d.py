@@ -189,6 +189,7 @@ def test_quarter_chord_moment_of_naca2412():
     assert np.allclose(cm_le, cm_c4 - cl / 4, atol=0.01)
 
 
+@pytest.mark.slow  # about 12 s on 2 cores
 def test_pressure_lift_matches_kutta_joukowski_and_drag_is_small():
     r = panel2d.coefficients(np.array([10.0, 14.0, 18.0]), np.array([0.0, 2.0, 5.0]),
                              np.array([0.3, 0.4, 0.6]), np.array([4.0, 1.0, -3.0]))
@@ -269,6 +270,7 @@ def test_batched_equals_one_at_a_time():
             assert np.allclose(getattr(batch, field)[i], getattr(one, field), rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_batched_equals_one_at_a_time_float64(x64):
     t = np.array([10.0, 18.0, 14.0])
     alpha = np.array([-5.0, 0.0, 5.0])
@@ -279,6 +281,7 @@ def test_batched_equals_one_at_a_time_float64(x64):
         assert np.allclose(batch.cp[i], one.cp, atol=1e-13)
 
 
+@pytest.mark.slow  # about 13 s on 2 cores
 def test_angle_axes_share_one_factorisation_and_shapes(x64):
     # float64: one angle per section is solved with its own free stream, several with the two
     # unit free streams, and the two agree to their round-off (float32's would be ~1e-5)
@@ -317,6 +320,7 @@ def test_dtypes(x64):
     assert float(r32.cl) == pytest.approx(float(r64.cl), abs=2e-5)
 
 
+@pytest.mark.slow  # about 9 s on 2 cores
 def test_float32_lift_agrees_with_float64(x64):
     # the systems are ill conditioned in the direction of the circulation (condition numbers
     # ~500-600); the right-hand side measured from the trailing edge keeps float32 cl close
@@ -369,6 +373,7 @@ def _direct_reference(t, m, p, alpha, n_panels):
                      for ti, mi, pi, ai in zip(t, m, p, alpha, strict=True)])
 
 
+@pytest.mark.slow  # about 11 s on 2 cores
 def test_refinement_equals_the_direct_solution_on_a_grid(x64):
     t, m = np.meshgrid(np.linspace(10.0, 18.0, 9), np.linspace(0.0, 5.0, 11), indexing="ij")
     t, m = t.ravel(), m.ravel()
@@ -381,6 +386,7 @@ def test_refinement_equals_the_direct_solution_on_a_grid(x64):
         t[::7], m[::7], np.full(t.size, 0.4)[::7], np.ones(t.size)[::7], 60), atol=1e-11)
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_refinement_of_unlike_sections_falls_back_to_the_direct_solve(monkeypatch):
     rng = np.random.default_rng(3)
     t, m = rng.uniform(10, 18, 40), rng.uniform(0, 5, 40)

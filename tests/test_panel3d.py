@@ -199,6 +199,7 @@ def test_sphere_pressures_converge_to_the_exact_flow(x64, small_half):
     assert errors[1] < errors[0] / 3 and errors[1] < 0.04
 
 
+@pytest.mark.slow  # about 10 s on 2 cores
 def test_mirror_equals_the_full_span_mesh(x64, small_half):
     # the full-span mesh (both tips capped, no image) solved by the direct LU, the half mesh
     # with its image by GMRES: the same discretisation, so the same numbers to round-off
@@ -240,6 +241,7 @@ def test_float32_default_mesh_agrees_with_the_numpy_reference():
 # --------------------------------------------------------------------------- the discretisation
 
 
+@pytest.mark.slow  # about 11 s on 2 cores
 def test_lift_converges_with_the_panel_count(small_half, rectangular):
     mesh, coarse = small_half  # 8 x 4 panels, float64
     with float64():

@@ -285,6 +285,7 @@ def case1():
     return pendulum.build({"name": "pendulum-q"})
 
 
+@pytest.mark.slow  # about 6 s on 2 cores
 def test_a_batch_of_seeds_is_one_compiled_call_and_reproducible(case1):
     before = qz._learn_batch._cache_size()
     first = qz.learn_level(case1, 0, qz.run_keys([0, 1, 2]), TINY)
@@ -306,6 +307,7 @@ def test_a_batch_of_seeds_is_one_compiled_call_and_reproducible(case1):
     np.testing.assert_array_equal(vmapped.visits, first.visits)
 
 
+@pytest.mark.slow  # about 10 s on 2 cores
 def test_learn_all_levels_with_carry_over_and_save_load(tmp_path):
     problem = pendulum.build({"name": "pendulum"})
     settings = qz.LearningSettings(episodes=8, epsilon_episodes=8, block_steps=256)
@@ -377,6 +379,7 @@ def test_float64_when_x64_is_on(x64, case1):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # 8 seeds of 5,000 episodes a level and 300 s simulations
 def test_acceptance_median_controllers_balance_for_300_s():
     """Issue 5 acceptance: 8 seeds, 5000 episodes a level, Table VIII's alpha and gamma."""
     settings = qz.LearningSettings()

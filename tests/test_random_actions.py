@@ -89,6 +89,7 @@ def _square():
 # ------------------------------------------------------------------------- (1) fraction 0
 
 
+@pytest.mark.slow  # about 7 s on 2 cores
 def test_fraction_zero_is_the_greedy_evaluation_bitwise():
     rng = np.random.default_rng(0)
     grid = Grid.make((0.0, 0.0), (6.0, 4.0), (1.0, 1.0))
@@ -209,6 +210,7 @@ def test_the_fraction_reads_and_writes_back():
 # ------------------------------------------------------------------------- the driver
 
 
+@pytest.mark.slow  # about 11 s on 2 cores
 def test_a_run_evaluates_every_pause_and_the_final_success_with_random_actions():
     config = bowl_config(aag={"enabled": False}, budget={"episodes": 100},
                          pc={"every": 50, "rollouts": 400, "random_actions": 0.5},

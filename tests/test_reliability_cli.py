@@ -230,6 +230,33 @@ def test_clustering_needs_no_quadratic_memory(monkeypatch):
 # ---------------------------------------------------------------------- 5. staging leftovers
 
 
+@pytest.mark.slow  # about 11 s on 2 cores
+def test_a_later_level_over_the_ceiling_stops_the_run_and_keeps_what_was_learned(monkeypatch):
+    """Level 2's regions come from the pseudo-goals, so they are estimated when they are known:
+    a level that would not fit ends the run after the previous one, with one warning and the
+    reason in the summary, and the levels learned are those of the unbounded run (bitwise)."""
+    from conftest import BowlProblem, bowl_config
+
+    from mgap_jax import limits
+
+    config = bowl_config(aag={"levels": 2, "gf": 0.25})
+    problem = BowlProblem()
+    full = driver.run(config, problem=problem)
+    assert len(full.levels) == 2
+    first = limits.estimate_run(config, box=(problem.lower, problem.upper, problem.spacing))
+    first = first["shared"] + first["runs"] * sum(first["per_run"].values())
+    second = limits.estimate_level(config, [r.grid.size for r in full.levels[1].regions],
+                                   runs=config.run.seeds, ndim=2)
+    assert first < second  # a ceiling between the two lets level 1 run and refuses level 2
+    monkeypatch.setenv("MGAP_MEMORY_LIMIT", str(int((first + second) / 2)))
+    with pytest.warns(limits.LevelMemoryWarning, match=r"^aag.levels: level 2's 1 regions"):
+        cut = driver.run(config, problem=problem)
+    assert len(cut.levels) == 1
+    assert "stops after level 1" in results.summary(cut)["stopped_early"]
+    kept, reference = cut.levels[0].regions[0], full.levels[0].regions[0]
+    assert np.array_equal(kept.q, reference.q) and np.array_equal(kept.visits, reference.visits)
+
+
 def test_a_rerun_removes_the_staging_that_killed_writers_left(tmp_path):
     host = results._HOST
     dead = _dead_pid()

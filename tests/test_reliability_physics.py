@@ -206,6 +206,7 @@ def test_an_unreadable_cache_entry_is_discarded(monkeypatch):
     _one_warning_naming(caught, path)
 
 
+@pytest.mark.slow  # about 14 s on 2 cores
 def test_the_wing_cache_verifies_its_entries_too():
     raw = {"name": "wing", "n_chord": 4, "n_span": 2, "states": ["span"], "spacing": [7.0],
            "goal": ["CL >= 0.2"]}
@@ -263,6 +264,7 @@ WING_EXAMPLES = {  # issue 19: CL 1105.8, -4.55, -32,390 and a degenerate tip at
 }
 
 
+@pytest.mark.slow  # about 20 s on 2 cores
 @pytest.mark.parametrize("example", list(WING_EXAMPLES))
 def test_a_wing_outside_the_model_is_flagged(capsys, example):
     data, err = _json(capsys, ["wing", "--any-shape", *WING_EXAMPLES[example]])
@@ -270,6 +272,7 @@ def test_a_wing_outside_the_model_is_flagged(capsys, example):
     assert len(err) == 1 and err[0].startswith("mgap: warning: outside the model's validity")
 
 
+@pytest.mark.slow  # about 20 s on 2 cores
 def test_the_wing_physics_checks_flag_the_broken_answers(capsys):
     data, _ = _json(capsys, ["wing", "--any-shape", "--dihedral", "89"])
     reasons = " | ".join(data["validity"]["reasons"])

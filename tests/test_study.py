@@ -42,6 +42,7 @@ def _study_config(**extra):
                                  **extra})
 
 
+@pytest.mark.slow  # about 14 s on 2 cores
 def test_every_pair_equals_the_run_it_stands_for():
     config = _study_config()
     result = study.run(config)

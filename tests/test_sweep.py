@@ -25,6 +25,7 @@ def _config():
 GRID = {"learning.alpha": [0.01, 0.2], "aag.gf": [0.5, 0.25]}
 
 
+@pytest.mark.slow  # about 24 s on 2 cores
 def test_grid_times_seeds_equals_the_single_runs():
     result = sweep.sweep(_config(), GRID, 4)
     assert result.groups == 2  # alpha is batched; gf changes the grids
@@ -39,6 +40,7 @@ def test_grid_times_seeds_equals_the_single_runs():
     assert len({r["states_multi"] for r in result.rows}) == 2  # gf changes the regions
 
 
+@pytest.mark.slow  # about 8 s on 2 cores
 def test_runs_of_one_batch_take_their_own_learning_values():
     config = _config()
     slow = config.learning
@@ -56,6 +58,7 @@ def test_runs_of_one_batch_take_their_own_learning_values():
                    learning=[slow, config.replace(learning={"max_steps": 9}).learning])
 
 
+@pytest.mark.slow  # about 17 s on 2 cores
 def test_an_interrupted_sweep_resumes_from_its_finished_groups(tmp_path):
     whole = sweep.sweep(_config(), GRID, 2)
 
@@ -81,6 +84,7 @@ def test_an_interrupted_sweep_resumes_from_its_finished_groups(tmp_path):
         sweep.sweep(_config(), {"learning.alpha": [0.5]}, 2, out=tmp_path / "s")
 
 
+@pytest.mark.slow  # about 8 s on 2 cores
 def test_the_command_writes_tables_and_figures(tmp_path, capsys):
     out = tmp_path / "sw"
     config = tmp_path / "bowl.toml"

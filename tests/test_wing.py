@@ -43,6 +43,7 @@ def test_the_presets_count_960_level1_states_and_134589_finest():
     assert mgap.ga.enabled and mgap.aag.enabled and mgap.pc.enabled and mgap.aag.levels == 3
 
 
+@pytest.mark.slow  # about 20 s on 2 cores
 def test_the_goal_max_is_the_best_ratio_of_the_level1_table():
     problem = _problem()
     vertices = grids.Grid.make(problem.lower, problem.upper, problem.spacing).vertices()
@@ -114,6 +115,7 @@ def test_the_wing_command_refuses_bad_input(capsys, argv, match):
     assert len(err) == 1 and match in err[0], err
 
 
+@pytest.mark.slow  # about 28 s on 2 cores
 def test_the_wing_command_prints_one_configuration(capsys, tmp_path, x64):
     figure = tmp_path / "w.png"
     argv = ["wing", "--span", "10", "--root-chord", "3", "--tip-chord", "1", "--sweep", "10",
