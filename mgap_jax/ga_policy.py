@@ -28,8 +28,10 @@ left out). Except with ``"mse"``, a genome that would store as many numbers per 
 data has points is no approximation and is never chosen. The points are the same at every
 pause of a level, so each group's factorisations are kept (:class:`mgap_jax.basis.FitnessPlan`)
 and every pause's fitness tables are one product per genome; all GAs of the pause run side by
-side in one call, and each distinct chosen genome is fitted to all tables that chose it in one
-more.
+side in one call, and each distinct genome a run chose is fitted to that run's tables in one
+more. The fitness tables and the fits are computed run by run, from each run's own rows, so
+that a batch of runs gives every run bitwise what it gets alone (a product's rounding depends
+on how many data sets it takes at once).
 
 With ``ga.fallback = "tables"`` the driver also scores each region's table policy at every
 pause (:meth:`GAPolicy.keep_tables`); a region whose approximated policy succeeds less often by
@@ -201,10 +203,9 @@ class GAPolicy:
         if group.plan is None:
             group.plan = basis.FitnessPlan.build(x, **options) or False
         if group.plan:
-            raw = np.asarray(group.plan.tables(ys, weights), np.float64)
+            raw = np.array(group.plan.tables(ys, weights), np.float64)  # a copy: written below
         else:
-            raw = np.asarray(basis.fitness_tables(x, ys, weights=weights, **options),
-                             np.float64)
+            raw = np.array(basis.fitness_tables(x, ys, weights=weights, **options), np.float64)
         if ga.fitness != "mse":  # an approximation stores fewer numbers than its data
             ndim = x.shape[1]
             too_big = [g for g in range(basis.N_GENOMES)
@@ -232,7 +233,11 @@ class GAPolicy:
             for g, group in enumerate(self._groups):
                 x = np.asarray(group.points, dtype)
                 ys = np.asarray(self._data(q64, g).reshape(n_runs * n_actions, -1), dtype)
-                raw = self._fitness(group, x, ys, n_actions)
+                # each run's rows alone, as a run alone has them: the products' rounding
+                # depends on how many rows they take (the "press" and "mse" tables of a batch
+                # differed from the runs' own by up to 4e-7), so a batch would not equal its runs
+                raw = np.concatenate([self._fitness(group, x, ys[_rows(b, n_actions)],
+                                                    n_actions) for b in range(n_runs)])
                 if not np.isfinite(raw).any():  # too few points for any approximation
                     usable[g] = False
                     raw = np.where(np.arange(basis.N_GENOMES) == 0, 0.0, np.inf)[None].repeat(
@@ -264,21 +269,22 @@ class GAPolicy:
         training = np.zeros(best.shape)
         fits: list[list[list[basis.Fit | None]]] = [
             [[None] * n_actions for _ in range(n_groups)] for _ in range(n_runs)]
+        # run by run, from the run's own rows: the fits' products depend on how many data
+        # sets are fitted together, so fitting the batch's rows at once would not give each
+        # run what it gets alone (q_approx up to 1e-5 apart on thermal-2d-mgap)
         for g, (group, (x, ys)) in enumerate(zip(self._groups, data, strict=True)):
-            chosen = best[:, g].reshape(-1)
-            for index in np.unique(chosen):
-                fit, _ = basis.fit_many(x, ys, int(index))
-                rows = chosen == index
-                training[:, g][rows.reshape(n_runs, n_actions)] = np.asarray(
-                    fit.mse, np.float64)[rows]
-                for row in np.flatnonzero(rows):
-                    fits[row // n_actions][g][row % n_actions] = _select(fit, int(row))
-                for r in group.regions:
-                    grid = self._grids[r]
-                    values = np.asarray(fit.predict(grid.vertices()))  # (B * A, V_r)
-                    values = values.reshape(n_runs, n_actions, -1).transpose(0, 2, 1)
-                    mask = rows.reshape(n_runs, n_actions)[:, None, :]
-                    q_regions[r] = np.where(mask, values, q_regions[r])
+            for b in range(n_runs):
+                chosen = best[b, g]  # (A,)
+                for index in np.unique(chosen):
+                    fit, _ = basis.fit_many(x, ys[_rows(b, n_actions)], int(index))
+                    rows = chosen == index
+                    training[b, g][rows] = np.asarray(fit.mse, np.float64)[rows]
+                    for a in np.flatnonzero(rows):
+                        fits[b][g][a] = _select(fit, int(a))
+                    for r in group.regions:
+                        grid = self._grids[r]
+                        values = np.asarray(fit.predict(grid.vertices())).T  # (V_r, A)
+                        q_regions[r][b] = np.where(rows[None, :], values, q_regions[r][b])
         for r, grid in enumerate(self._grids):
             out[:, r, : grid.size] = q_regions[r]
         ndim = self._grids[0].ndim
@@ -369,6 +375,11 @@ class GAPolicy:
         mask = np.zeros(n_regions, bool)
         mask[self._unusable] = True
         return mask
+
+
+def _rows(run: int, n_actions: int) -> slice:
+    """The rows of one run's action tables in a ``(B * A, n)`` array of data sets."""
+    return slice(run * n_actions, (run + 1) * n_actions)
 
 
 def _select(fit: basis.Fit, row: int) -> basis.Fit:
