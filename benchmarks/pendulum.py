@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from mgap_jax.envs import pendulum
 
-from mgap_jax import quantized
+from mgap_jax import float64, quantized
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from qlearning_throughput import machine, write_atomically  # noqa: E402
@@ -156,9 +156,7 @@ class Baseline:
 
 def check_baseline(config, settings, n_steps):
     """The baseline against run_steps on the same random numbers, in float64."""
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
+    with float64():
         problem = pendulum.problem(config)
         rng = np.random.default_rng(7)
         uniforms, starts = rng.random(n_steps), rng.random((n_steps, 2))
@@ -182,8 +180,6 @@ def check_baseline(config, settings, n_steps):
             lengths_equal=lengths == baseline.lengths,
             q_max_abs_difference=float(np.max(np.abs(baseline.q - np.asarray(out.q)))),
         )
-    finally:
-        jax.config.update("jax_enable_x64", previous)
 
 
 def time_baseline(config, settings, grid, seconds_wanted, block=2000, seed=0):

@@ -159,7 +159,7 @@ _MIN_CHUNK = 8
 # host slices and reads; all of a large grid at once made it about a quarter slower (every
 # call's buffers live at once, and XLA's CPU runtime interleaves the programs)
 _IN_FLIGHT = 2
-# The refinement solver (_solve_refined): systems per shared inverse, most steps, the
+# The refinement solver (_solve_refined_inverse): systems per shared inverse, most steps, the
 # relative error estimate at which a system counts as converged, and the bounds on the
 # contraction in that estimate.
 _GROUP = 128
@@ -321,16 +321,16 @@ def _solve_direct(a: jax.Array, rhs: jax.Array) -> tuple[jax.Array, jax.Array]:
     return jnp.linalg.solve(a, rhs), jnp.ones(a.shape[0], bool)
 
 
-def _solve_refined(a: jax.Array, rhs: jax.Array, group: int) -> tuple[jax.Array, jax.Array]:
+def _solve_refined_inverse(a: jax.Array, rhs: jax.Array, group: int,
+                           heads: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """``a mu = rhs`` for a chunk of similar systems: iterative refinement around one inverse.
 
     The chunk's systems are taken in groups of ``group`` consecutive ones; the inverse ``M`` of
     each group's first matrix preconditions the others: ``mu <- mu + M (rhs - a mu)`` from
-    ``mu = M rhs``, ``M`` applied through the LU factors of the group's first matrix. For
-    neighbouring sections the error contracts by the spectral radius of ``I - M a``, about
-    1e-3 per 0.3 % of camber and 1e-2 per 0.16 % of thickness at 160 panels, so a few steps
-    reach round-off: a product with ``a`` and two triangular solves per step instead of a
-    factorisation per system. A system's error after an update ``dx`` is about
+    ``mu = M rhs``. For neighbouring sections the error contracts by the spectral radius of
+    ``I - M a``, about 1e-3 per 0.3 % of camber and 1e-2 per 0.16 % of thickness at 160
+    panels, so a few steps reach round-off: two products per step instead of a factorisation
+    per system. A system's error after an update ``dx`` is about
     ``|dx| rho / (1 - rho)`` (relative to the solution) for the contraction ``rho``; it has
     converged once that is below ``_REFINE_TOL``, a tenth of the round-off floor
     ``cond(a) eps`` in float32 (about 3e-5 at 160 panels) that a factorisation has too.
@@ -341,30 +341,14 @@ def _solve_refined(a: jax.Array, rhs: jax.Array, group: int) -> tuple[jax.Array,
     every system of the chunk has converged, or after ``_REFINE_STEPS``; systems that do not
     contract well enough to get there (unlike sections in one group) are reported, and the
     caller solves them directly.
-    """
-    c, n = a.shape[0], a.shape[-1]
-    k = rhs.shape[-1]
-    q = c // group
-    factors = jax.scipy.linalg.lu_factor(a.reshape(q, group, n, n)[:, 0])
 
-    def precondition(r):  # M r for the whole group at once: (n, group k) right-hand sides
-        wide = r.transpose(0, 2, 1, 3).reshape(q, n, group * k)
-        solved = jax.scipy.linalg.lu_solve(factors, wide)
-        return solved.reshape(q, n, group, k).transpose(0, 2, 1, 3)
-
-    return _refine(a, rhs, group, precondition)
-
-
-def _solve_refined_inverse(a: jax.Array, rhs: jax.Array, group: int,
-                           heads: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
-    """:func:`_solve_refined` with ``M`` formed explicitly, in XLA operations only.
-
-    The inverse of each group's first matrix comes from :func:`_inverse` (Gauss-Jordan with
-    partial pivoting, no LAPACK call) and is applied as a matrix product, so that the program
+    ``M`` is formed explicitly, in XLA operations only: the inverse of each group's first
+    matrix comes from :func:`_inverse` (Gauss-Jordan with partial pivoting, no LAPACK call)
+    and is applied as a matrix product, so that the program
     can run on several CPU devices at once (two of jaxlib's batched LAPACK calls at once can
     deadlock, see :func:`_run`), and without OpenBLAS (with its default threads, the
     triangular solves of a 160 x 256 right-hand side took about 16 ms here instead of 0.6 ms).
-    The same contract: systems that do not settle within ``_REFINE_STEPS`` are reported, for
+    Systems that do not settle within ``_REFINE_STEPS`` are reported, for
     the caller to solve directly. ``M``'s own round-off (about ``cond(a) eps``) only slows the
     contraction a little; the accuracy is set by the residual ``rhs - a mu``. ``heads``
     ``(q, n, n)``: the groups' first matrices, when the caller has built them apart (so that
@@ -383,7 +367,7 @@ def _solve_refined_inverse(a: jax.Array, rhs: jax.Array, group: int,
 
 def _refine(a: jax.Array, rhs: jax.Array, group: int,
             precondition) -> tuple[jax.Array, jax.Array]:
-    """The refinement steps of :func:`_solve_refined` for a preconditioner ``M r``.
+    """The refinement steps of :func:`_solve_refined_inverse` for a preconditioner ``M r``.
 
     ``precondition`` maps ``(q, group, n, k)`` residuals to ``M`` times them, ``M`` the
     inverse (applied somehow) of each group's first matrix."""

@@ -93,19 +93,31 @@ def _check_figure_path(target: Path, flag: str) -> None:
     results.check_writable(target, flag)
 
 
+def _flag_values(config, flags):
+    """``config`` with the values of ``flags`` (``(flag, section, key, value)``), each checked
+    as its key is; a refusal names the flag the user typed, not the key it sets."""
+    from mgap_jax.config import ConfigError
+
+    for flag, section, key, value in flags:
+        if value is None:
+            continue
+        try:
+            config = config.replace(**{section: {key: value}})
+        except ConfigError as error:
+            text = str(error)
+            prefix = f"{section}.{key}:"
+            raise ConfigError(f"{flag}:{text[len(prefix):]}" if text.startswith(prefix)
+                              else f"{flag}: {text}") from None
+    return config
+
+
 def _run(args) -> int:
     from mgap_jax import driver, limits, report, results
 
     config = _resolve(args.config)
-    changes = {}
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.seeds is not None:
-        changes["seeds"] = args.seeds
-    if changes:
-        config = config.replace(run=changes)
-    if args.episodes is not None:
-        config = config.replace(budget={"episodes": args.episodes})
+    config = _flag_values(config, [("--seed", "run", "seed", args.seed),
+                                         ("--seeds", "run", "seeds", args.seeds),
+                                         ("--episodes", "budget", "episodes", args.episodes)])
     out = Path(args.out) if args.out else _default_out(config.name or "run")
     results.check_target(out, args.force)
     results.check_writable(out, "--out")  # before any work
@@ -314,8 +326,7 @@ def _sweep_here(args) -> int:
 
     leader = jax.process_index() == 0
     config = _resolve(args.config)
-    if args.episodes is not None:
-        config = config.replace(budget={"episodes": args.episodes})
+    config = _flag_values(config, [("--episodes", "budget", "episodes", args.episodes)])
     grid = sweep.parse_grid(args.grid or [])
     out = Path(args.out) if args.out else _default_out(f"{config.name or 'sweep'}-sweep")
     bar = _SweepBar(args.quiet or not leader)
@@ -411,6 +422,9 @@ def _fit(args) -> int:
 def _airfoil(args) -> int:
     import json
 
+    if args.plot and args.plot_out:  # before any work
+        _check_figure_path(Path(args.plot_out), "--plot-out")
+
     import numpy as np
 
     from mgap_jax import limits
@@ -477,6 +491,9 @@ def _naca_digits(text: str, flag: str) -> tuple[float, float, float]:
 
 def _wing(args) -> int:
     import json
+
+    if args.plot and args.plot_out:  # before any work
+        _check_figure_path(Path(args.plot_out), "--plot-out")
 
     import numpy as np
 

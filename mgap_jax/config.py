@@ -28,12 +28,6 @@ def check(predicate: Callable[[Any], bool], expected: str) -> dict:
     return {"check": predicate, "expected": expected}
 
 
-def _type_name(tp) -> str:
-    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(
-        tp, str(tp)
-    )
-
-
 def _coerce(value: Any, tp, name: str) -> Any:
     """Check ``value`` against the annotation ``tp`` (int, float, bool, str, tuples, unions)."""
     origin = typing.get_origin(tp)

@@ -120,7 +120,6 @@ class GAPolicy:
     _level: int = 0
     _groups: list[_Group] | None = None
     _latest: LevelFit | None = None
-    pauses: int = 0
     levels: dict[int, LevelFit] = field(default_factory=dict)
     _kept: np.ndarray | None = None  # (B, R) regions of the level that keep their tables
     _unusable: list[int] = field(default_factory=list)  # regions no genome can approximate
@@ -301,7 +300,6 @@ class GAPolicy:
         self._unusable = [r for g, group in enumerate(self._groups) if not usable[g]
                           for r in group.regions]
         self._latest = _merge(self._latest, latest, active)
-        self.pauses += 1
         return out
 
     def keep_tables(self, kept: np.ndarray, active: np.ndarray) -> None:

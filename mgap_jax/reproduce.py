@@ -750,14 +750,10 @@ def _run_fit(case: Case, seeds: Sequence[int], directory: Path, figures: bool) -
     """The GA on the case's data set once per seed (the seed draws the noise and the GA's
     random numbers), in float64 as ``mgap fit``; writes ``fit.json``, ``report.md`` and the
     median run's figure (Fig. 7-12)."""
-    import jax
+    from mgap_jax import approximation, float64
 
-    from mgap_jax import approximation
-
-    previous = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
     images = []
-    try:
+    with float64():
         fits = []
         for seed in seeds:
             x, y = _fit_data(case.data, case.noise, seed)
@@ -771,8 +767,6 @@ def _run_fit(case: Case, seeds: Sequence[int], directory: Path, figures: bool) -
             approximation.draw(result, x, y, directory / "fit.png",
                                title=f"{case.title} (seed {seeds[median]}, the median fitness)")
             images.append("fit.png")
-    finally:
-        jax.config.update("jax_enable_x64", previous)
     runs = [{"seed": seed, **result.as_dict(),
              "best_history": result.best_history.tolist()}
             for seed, (_, _, result) in zip(seeds, fits, strict=True)]

@@ -79,9 +79,13 @@ def test_seed_keys_are_refused_as_grid_keys(tmp_path, capsys, monkeypatch, item)
 @pytest.mark.parametrize(
     ("argv", "toml", "key"),
     [
-        (["run", "thermal-2d", "--seed", str(2**32)], None, "run.seed"),
-        (["run", "thermal-2d", "--seeds", "99999999999999999999"], None, "run.seeds"),
-        (["run", "thermal-2d", "--episodes", str(2**31)], None, "budget.episodes"),
+        # a flag's refusal names the flag typed, not the key it sets
+        (["run", "thermal-2d", "--seed", str(2**32)], None, "--seed"),
+        (["run", "thermal-2d", "--seed", "-1"], None, "--seed"),
+        (["run", "thermal-2d", "--seeds", "99999999999999999999"], None, "--seeds"),
+        (["run", "thermal-2d", "--episodes", str(2**31)], None, "--episodes"),
+        (["sweep", "thermal-2d", "--grid", "alpha=0.1", "--episodes", str(2**31)], None,
+         "--episodes"),
         (["run", "CONFIG"], "[learning]\nmax_steps = 2147483648\n", "learning.max_steps"),
         (["run", "CONFIG"], "[learning]\nchunk = 2147483648\n", "learning.chunk"),
         (["run", "CONFIG"], "[budget]\nepisodes = 2147483648\n", "budget.episodes"),
@@ -122,7 +126,11 @@ def test_integer_overflow_and_non_finite_numbers_are_refused(tmp_path, capsys, m
 
 
 def test_paths_are_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    from mgap_jax.envs import panel2d, panel3d
+
     _no_work(monkeypatch)
+    for module in (panel2d, panel3d):  # the panel methods are work too
+        monkeypatch.setattr(module, "coefficients", lambda *a, **k: pytest.fail("computed"))
     inputs = tmp_path / "inputs"
     (inputs / "folder.toml").mkdir(parents=True)
     garbage = inputs / "garbage.toml"
@@ -141,6 +149,8 @@ def test_paths_are_refused_before_any_work(tmp_path, capsys, monkeypatch):
         (["run", "thermal-2d", "--out", str(existing / "below")], "--out:", "not a directory"),
         (["fit", str(data), "--plot", "--plot-out", str(inputs)], "--plot-out:",
          "is a directory"),
+        (["airfoil", "--plot", "--plot-out", str(inputs)], "--plot-out:", "is a directory"),
+        (["wing", "--plot", "--plot-out", str(inputs)], "--plot-out:", "is a directory"),
     ]
     for system in ("/proc", "/sys"):  # file systems that take no new directory
         if _unwritable(system):
@@ -149,7 +159,7 @@ def test_paths_are_refused_before_any_work(tmp_path, capsys, monkeypatch):
                            f"{system}/mgap-x"], "--out:", system))
     before = _files(tmp_path)
     for argv, flag, words in cases:
-        message = _refused(capsys, [*argv, "--quiet"] if argv[0] != "fit" else argv)
+        message = _refused(capsys, [*argv, "--quiet"] if argv[0] in ("run", "sweep") else argv)
         assert message.startswith(f"mgap: error: {flag}") and words in message, (argv, message)
         assert _files(tmp_path) == before, argv
     assert existing.read_text() == "mine"
