@@ -95,7 +95,7 @@ def _check_figure_path(target: Path, flag: str) -> None:
 
 def _flag_values(config, flags):
     """``config`` with the values of ``flags`` (``(flag, section, key, value)``), each checked
-    as its key is; a refusal names the flag the user typed, not the key it sets."""
+    as its key is; a refusal names the flag the user typed, then the key it sets."""
     from mgap_jax.config import ConfigError
 
     for flag, section, key, value in flags:
@@ -106,8 +106,8 @@ def _flag_values(config, flags):
         except ConfigError as error:
             text = str(error)
             prefix = f"{section}.{key}:"
-            raise ConfigError(f"{flag}:{text[len(prefix):]}" if text.startswith(prefix)
-                              else f"{flag}: {text}") from None
+            raise ConfigError(f"{flag} ({section}.{key}):{text[len(prefix):]}"
+                              if text.startswith(prefix) else f"{flag}: {text}") from None
     return config
 
 

@@ -79,13 +79,13 @@ def test_seed_keys_are_refused_as_grid_keys(tmp_path, capsys, monkeypatch, item)
 @pytest.mark.parametrize(
     ("argv", "toml", "key"),
     [
-        # a flag's refusal names the flag typed, not the key it sets
-        (["run", "thermal-2d", "--seed", str(2**32)], None, "--seed"),
-        (["run", "thermal-2d", "--seed", "-1"], None, "--seed"),
-        (["run", "thermal-2d", "--seeds", "99999999999999999999"], None, "--seeds"),
-        (["run", "thermal-2d", "--episodes", str(2**31)], None, "--episodes"),
+        # a flag's refusal names the flag typed, then the key it sets
+        (["run", "thermal-2d", "--seed", str(2**32)], None, "--seed (run.seed)"),
+        (["run", "thermal-2d", "--seed", "-1"], None, "--seed (run.seed)"),
+        (["run", "thermal-2d", "--seeds", "99999999999999999999"], None, "--seeds (run.seeds)"),
+        (["run", "thermal-2d", "--episodes", str(2**31)], None, "--episodes (budget.episodes)"),
         (["sweep", "thermal-2d", "--grid", "alpha=0.1", "--episodes", str(2**31)], None,
-         "--episodes"),
+         "--episodes (budget.episodes)"),
         (["run", "CONFIG"], "[learning]\nmax_steps = 2147483648\n", "learning.max_steps"),
         (["run", "CONFIG"], "[learning]\nchunk = 2147483648\n", "learning.chunk"),
         (["run", "CONFIG"], "[budget]\nepisodes = 2147483648\n", "budget.episodes"),
