@@ -23,6 +23,10 @@ class ConfigError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or out of range."""
 
 
+#: The largest finite float32: a config number beyond it would be inf in a float32 run.
+FLOAT32_MAX = 3.4028234663852886e38
+
+
 def check(predicate: Callable[[Any], bool], expected: str) -> dict:
     """Field metadata: ``predicate(value)`` must hold, else the message says ``expected``."""
     return {"check": predicate, "expected": expected}
@@ -66,6 +70,9 @@ def _coerce(value: Any, tp, name: str) -> Any:
             raise ConfigError(f"{name}: expected a number, got {value!r}")
         if not math.isfinite(value):
             raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+        if abs(value) > FLOAT32_MAX:  # a float32 run would hold it as inf
+            raise ConfigError(f"{name}: expected a number of magnitude at most {FLOAT32_MAX:.4g} "
+                              f"(float32's range), got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -144,6 +151,11 @@ MAX_EPISODES = 1_000_000_000
 #: Seeds are 32-bit random keys: ``run.seed + run.seeds - 1`` at most this.
 SEED_MAX = 2**32 - 1
 _unit_interval = check(lambda v: 0 <= v <= 1, "a number in [0, 1]")
+#: Rewards: an action value sums up to ``max_steps`` of them, and must stay finite in float32.
+MAX_REWARD = 1e30
+_reward = check(lambda v: abs(v) <= MAX_REWARD,
+                f"a reward of magnitude at most {MAX_REWARD:g} (the action values stay finite "
+                "in float32)")
 
 
 @dataclass(frozen=True)
@@ -160,8 +172,8 @@ class LearningConfig:
     max_steps: int = field(
         default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: 4 x sum of grid shape)")
     )
-    boundary_reward: float = -1.0
-    goal_reward: float = 20.0
+    boundary_reward: float = field(default=-1.0, metadata=_reward)
+    goal_reward: float = field(default=20.0, metadata=_reward)
     chunk: int = field(default=16384, metadata=check(lambda v: v >= 16, "an integer >= 16"))
     items_in_parallel: int = field(
         default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: one after another)")

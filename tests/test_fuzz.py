@@ -9,6 +9,7 @@ import dataclasses
 import math
 import random
 import typing
+import warnings
 
 import pytest
 
@@ -108,7 +109,13 @@ def _check(seed: int, tmp_path, capsys, sections) -> str:
     path = tmp_path / f"case{seed}.toml"
     path.write_text(_toml(data))
     out = tmp_path / f"out{seed}"
-    code = cli.main(["run", str(path), "--out", str(out), "--quiet", "--no-figures"])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = cli.main(["run", str(path), "--out", str(out), "--quiet", "--no-figures"])
+    # a floating-point warning is a value gone inf or nan: a silent wrong result (a reward of
+    # 1e300 was inf in the float32 tables, and the run exited 0)
+    numeric = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert not numeric, (seed, numeric, data)
     err = capsys.readouterr().err.strip().splitlines()
     err = [line for line in err if not line.startswith("mgap: warning:")]
     leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(f".out{seed}")]
@@ -126,6 +133,9 @@ def _check(seed: int, tmp_path, capsys, sections) -> str:
 def _fuzz(n: int, start: int, tmp_path, capsys) -> None:
     sections = _sections()
     outcomes = [_check(seed, tmp_path, capsys, sections) for seed in range(start, start + n)]
+    with capsys.disabled():  # the counts a closing note quotes (pytest -s shows them)
+        print(f"\nfuzz: {n} cases, {outcomes.count('refused')} refused, "
+              f"{outcomes.count('ran')} ran")
     # the generator reaches both outcomes (a fuzz that only ever refuses tests nothing)
     assert outcomes.count("ran") >= n // 20 and outcomes.count("refused") >= n // 4, outcomes
 

@@ -90,6 +90,10 @@ def test_seed_keys_are_refused_as_grid_keys(tmp_path, capsys, monkeypatch, item)
         (["run", "CONFIG"], "[learning]\nchunk = 2147483648\n", "learning.chunk"),
         (["run", "CONFIG"], "[budget]\nepisodes = 2147483648\n", "budget.episodes"),
         (["run", "CONFIG"], "[pc]\nevery = 2147483648\n", "pc.every"),
+        # a float32 run would hold these as inf (a reward of 1e300 ran and exited 0)
+        (["run", "CONFIG"], "[learning]\ngoal_reward = 1e300\n", "learning.goal_reward"),
+        (["run", "CONFIG"], "[learning]\nboundary_reward = -1e31\n", "learning.boundary_reward"),
+        (["run", "CONFIG"], "[learning]\nalpha = 1e39\n", "learning.alpha"),
         (["run", "CONFIG"], "[run]\nseed = 4294967296\n", "run.seed"),
         (["run", "CONFIG"], "[run]\nseed = 4294967295\nseeds = 2\n", "run.seed"),
         (["run", "CONFIG"], "[run]\nq_snapshots = [4294967296]\n", "run.q_snapshots"),
