@@ -121,7 +121,8 @@ def _run(args) -> int:
     out = Path(args.out) if args.out else _default_out(config.name or "run")
     results.check_target(out, args.force)
     results.check_writable(out, "--out")  # before any work
-    limits.check_run(config)  # the first level's arrays, before the problem builds tables
+    # the first level's arrays, before the problem builds tables
+    limits.check_run(config, box=driver.problem_box(config))
     if config.study.enabled:
         return _run_study(config, out, args)
     problem = driver.build_problem(config)

@@ -79,6 +79,41 @@ def build_problem(config: Config) -> GridProblem:
     return PROBLEMS[name](config.problem)
 
 
+def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
+    """The level-1 box and spacing ``(lower, upper, spacing)`` of ``config``'s problem, read
+    from its ``[problem]`` table without building the problem (no physics, no tables): for the
+    thermal, airfoil and wing problems; ``None`` for others. Errors in the table are the
+    problem's own :class:`~mgap_jax.config.ConfigError`."""
+    from mgap_jax.config import from_mapping
+    from mgap_jax.problem import problem_section
+
+    raw = config.problem
+    name = raw.get("name")
+    section = problem_section(raw)
+    if name == "thermal":
+        from mgap_jax.envs import thermal
+
+        c = from_mapping(thermal.ThermalConfig, section, "problem")
+        axes = (c.x, c.y) if c.dims == 2 else (c.x, c.y, c.z)
+        spacing = c.spacing if c.spacing is not None else (
+            (50.0, 50.0) if c.dims == 2 else (100.0, 100.0, 100.0))
+        if len(spacing) != len(axes):
+            return None  # the problem names it
+        return tuple(a[0] for a in axes), tuple(a[1] for a in axes), tuple(spacing)
+    if name in ("airfoil", "wing"):
+        from mgap_jax.envs import airfoil, wing
+
+        module = airfoil if name == "airfoil" else wing
+        problem_class = module.AirfoilProblem if name == "airfoil" else module.WingProblem
+        config_class = module.AirfoilConfig if name == "airfoil" else module.WingConfig
+        c = from_mapping(config_class, section, "problem")
+        lower, upper = problem_class.__new__(problem_class)._states(c)  # limits only
+        if len(c.spacing) != len(lower):
+            return None
+        return tuple(lower), tuple(upper), tuple(c.spacing)
+    return None
+
+
 def _dtype(config: Config):
     if config.run.dtype == "float64":
         if not jax.config.jax_enable_x64:
@@ -429,7 +464,8 @@ def run(config: Config, *, problem: GridProblem | None = None,
     started = time.perf_counter()
     limits.check_run(  # the first level's arrays, before the problem builds tables
         config, runs=config.run.seeds if seeds is None else len(seeds),
-        box=None if problem is None else (problem.lower, problem.upper, problem.spacing))
+        box=problem_box(config) if problem is None else (problem.lower, problem.upper,
+                                                         problem.spacing))
     problem = problem if problem is not None else build_problem(config)
     _dtype(config)
     if seeds is None:

@@ -8,8 +8,9 @@ ceiling: the environment variable ``MGAP_MEMORY_LIMIT`` (bytes, or with a unit: 
 ``/proc/meminfo``; the physical memory where that is not readable).
 
 :func:`check_run` estimates a run's first level from its configuration alone (the grid from the
-spacing and bounds, the runs, the rollouts, the GA's design matrices) before the problem is
-built; :func:`estimate_fit` the GA's largest design matrix of ``mgap fit``. The pseudo-goals'
+spacing and bounds, read by :func:`mgap_jax.driver.problem_box`, the runs, the rollouts, the
+GA's design matrices) before the problem is built; :func:`estimate_fit` the GA's largest
+design matrix of ``mgap fit``. The pseudo-goals'
 clustering needs no such bound: past a quarter of the ceiling it runs without the quadratic
 distance matrix (:func:`mgap_jax.regions.single_linkage`).
 """
@@ -130,41 +131,6 @@ def _bucket(n: float) -> float:
     return float(max(64, 1 << (max(int(n), 1) - 1).bit_length()))
 
 
-def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
-    """The level-1 box and spacing ``(lower, upper, spacing)`` of ``config``'s problem, read
-    from its ``[problem]`` table without building the problem (no physics, no tables): for the
-    thermal, airfoil and wing problems; ``None`` for others. Errors in the table are the
-    problem's own :class:`~mgap_jax.config.ConfigError`."""
-    from mgap_jax.config import from_mapping
-    from mgap_jax.problem import problem_section
-
-    raw = config.problem
-    name = raw.get("name")
-    section = problem_section(raw)
-    if name == "thermal":
-        from mgap_jax.envs import thermal
-
-        c = from_mapping(thermal.ThermalConfig, section, "problem")
-        axes = (c.x, c.y) if c.dims == 2 else (c.x, c.y, c.z)
-        spacing = c.spacing if c.spacing is not None else (
-            (50.0, 50.0) if c.dims == 2 else (100.0, 100.0, 100.0))
-        if len(spacing) != len(axes):
-            return None  # the problem names it
-        return tuple(a[0] for a in axes), tuple(a[1] for a in axes), tuple(spacing)
-    if name in ("airfoil", "wing"):
-        from mgap_jax.envs import airfoil, wing
-
-        module = airfoil if name == "airfoil" else wing
-        problem_class = module.AirfoilProblem if name == "airfoil" else module.WingProblem
-        config_class = module.AirfoilConfig if name == "airfoil" else module.WingConfig
-        c = from_mapping(config_class, section, "problem")
-        lower, upper = problem_class.__new__(problem_class)._states(c)  # limits only
-        if len(c.spacing) != len(lower):
-            return None
-        return tuple(lower), tuple(upper), tuple(c.spacing)
-    return None
-
-
 def estimate_run(config, *, runs: int | None = None, box=None) -> dict | None:
     """The largest arrays of a run of ``config`` on its first level, before anything is built.
 
@@ -178,11 +144,10 @@ def estimate_run(config, *, runs: int | None = None, box=None) -> dict | None:
     (:func:`estimate_fit` on the ``V`` vertices). Later levels' regions come from the
     pseudo-goals, which the physics decides, and are not known before.
 
-    ``box``: ``(lower, upper, spacing)`` when the problem is built already (else
-    :func:`problem_box`). Returns ``None`` for a problem it cannot read.
+    ``box``: ``(lower, upper, spacing)`` of the level-1 grid, from the built problem or read
+    from the configuration (:func:`mgap_jax.driver.problem_box`); ``None`` (a problem whose box
+    cannot be read before it is built) gives ``None``.
     """
-    if box is None:
-        box = problem_box(config)
     if box is None:
         return None
     lower, upper, spacing = box

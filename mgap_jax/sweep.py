@@ -137,7 +137,8 @@ def point_config(config: Config, point: Mapping[str, Any]) -> Config:
         changes.setdefault(section, {})[name] = value
     changed = config.replace(**changes)
     if "problem" in changes:
-        limits.check_run(changed, runs=1)  # before the problem builds its tables
+        limits.check_run(changed, runs=1,  # before the problem builds its tables
+                         box=driver.problem_box(changed))
         driver.build_problem(changed)  # the problem validates its own keys
     return changed
 
@@ -306,7 +307,8 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
 
     for members in groups:  # each process learns its share of a group's runs as one batch
         share = -(-len(members) * seeds // processes)
-        limits.check_run(configs[members[0]], runs=share, seeds_key="--seeds")
+        limits.check_run(configs[members[0]], runs=share, seeds_key="--seeds",
+                         box=driver.problem_box(configs[members[0]]))
     seed_values = [config.run.seed + s for s in range(seeds)]
     leader = index_of_process == 0
     finished = _open_directory(directory, _spec(config, grid, seed_values), len(groups), leader)
