@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 import sys
 
+import mgap_jax
+
 
 def devices_from_argv() -> int:
     for i, arg in enumerate(sys.argv):
@@ -21,7 +23,10 @@ def devices_from_argv() -> int:
 
 
 def force_cpu_devices() -> None:
+    """One CPU device per core (see the module docstring), and XLA's small-loop kernels as the
+    ``mgap`` command asks for them (:func:`mgap_jax.configure`), both before JAX starts."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:
         os.environ["XLA_FLAGS"] = (
             f"{flags} --xla_force_host_platform_device_count={devices_from_argv()}".strip())
+    mgap_jax.configure()

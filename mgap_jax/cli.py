@@ -14,7 +14,8 @@ import time
 import warnings
 from pathlib import Path
 
-from mgap_jax import float64
+from mgap_jax import runtime
+from mgap_jax.runtime import float64
 
 
 class _Bar:
@@ -735,26 +736,6 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
-def _enable_compilation_cache() -> None:
-    """Keep compiled programs between runs of the command (JAX's persistent compilation cache)
-    in ``$MGAP_CACHE_DIR``, by default ``~/.cache/mgap-jax/xla``; an empty ``MGAP_CACHE_DIR``
-    turns it off, and a cache directory the user configured for JAX is left as it is."""
-    import os
-
-    directory = os.environ.get("MGAP_CACHE_DIR")
-    if directory == "":
-        return
-    if directory is None:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        directory = str(base / "mgap-jax" / "xla")
-    import jax
-
-    if jax.config.jax_compilation_cache_dir:
-        return
-    jax.config.update("jax_compilation_cache_dir", directory)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-
-
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     """A warning as one line, ``mgap: warning: ...`` (no source line)."""
     text = str(message).splitlines()[0] if str(message) else category.__name__
@@ -766,7 +747,8 @@ def main(argv: list[str] | None = None) -> int:
     from mgap_jax.config import ConfigError
 
     if args.handler is not _list:
-        _enable_compilation_cache()
+        runtime.configure()  # before the first JAX computation: the small-loop kernels
+        runtime.enable_compilation_cache()
 
     try:
         with warnings.catch_warnings():

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from mgap_jax import reference, verdicts
+from mgap_jax import reference, runtime, verdicts
 from mgap_jax.reference import SPEC_ROWS, SpecRow  # noqa: F401  (the rows, kept in reference)
 from mgap_jax.results import dumps_json
 
@@ -1825,7 +1825,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``mgap reproduce ...`` on its own (``python -m mgap_jax.reproduce ARGS``), with the
     command's one-line errors."""
-    from mgap_jax import cli
     from mgap_jax.config import ConfigError
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -1834,7 +1833,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     top = argparse.ArgumentParser(prog="mgap")
     add_parser(top.add_subparsers(dest="command", required=True))
     args = top.parse_args(argv)
-    cli._enable_compilation_cache()
+    runtime.configure()
+    runtime.enable_compilation_cache()
     try:
         return args.handler(args)
     except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as error:

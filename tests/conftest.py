@@ -8,13 +8,17 @@ import os
 import shutil
 import tempfile
 
-import jax
-import numpy as np
-import pytest
+import mgap_jax
 
-from mgap_jax import config as config_module
-from mgap_jax import float64
-from mgap_jax.problem import Goal, GridProblem
+mgap_jax.configure()  # before any JAX computation, as the command does: the small-loop kernels
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mgap_jax import config as config_module  # noqa: E402
+from mgap_jax import float64  # noqa: E402
+from mgap_jax.problem import Goal, GridProblem  # noqa: E402
 
 # The command's persistent compilation cache stays off in tests (cli.main runs in-process here
 # and would otherwise write to the user's cache); test_cli checks it separately.

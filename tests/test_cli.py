@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from mgap_jax import cli
+from mgap_jax import cli, runtime
 
 
 def _error(capsys, argv):
@@ -106,13 +106,13 @@ def test_the_command_keeps_a_persistent_compilation_cache(tmp_path, monkeypatch)
     try:
         jax.config.update("jax_compilation_cache_dir", None)
         monkeypatch.setenv("MGAP_CACHE_DIR", "")
-        cli._enable_compilation_cache()
+        runtime.enable_compilation_cache()
         assert jax.config.jax_compilation_cache_dir is None  # empty: off
         monkeypatch.setenv("MGAP_CACHE_DIR", str(tmp_path / "xla"))
-        cli._enable_compilation_cache()
+        runtime.enable_compilation_cache()
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
         monkeypatch.setenv("MGAP_CACHE_DIR", str(tmp_path / "other"))
-        cli._enable_compilation_cache()  # an existing setting is left as it is
+        runtime.enable_compilation_cache()  # an existing setting is left as it is
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
     finally:
         jax.config.update("jax_compilation_cache_dir", previous)
