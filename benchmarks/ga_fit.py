@@ -1,4 +1,5 @@
-"""Time of the GA function approximation (mgap_jax.basis + mgap_jax.genetic) against a baseline
+"""Time of the GA function approximation (mgap_jax.core.basis + mgap_jax.core.genetic) against a
+baseline
 that evaluates every individual the straightforward way in NumPy, as MATLAB's ``ga`` would.
 
 Usage: ``python benchmarks/ga_fit.py [--quick] [--full-baseline]``; writes
@@ -58,7 +59,7 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from qlearning_throughput import machine, write_atomically  # noqa: E402
 
-from mgap_jax import basis, genetic  # noqa: E402
+from mgap_jax.core import basis, genetic  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "ga.json"
 TABLES = 4
@@ -138,7 +139,7 @@ def trajectories(keys, table):
 
 class NumpyFitness:
     """Straightforward per-individual fitness in NumPy/SciPy (float64), written from Table II
-    and SPEC 4 independently of mgap_jax.basis: Eq. 4.8 (``"mse"``) or the leave-one-out error
+    and SPEC 4 independently of mgap_jax.core.basis: Eq. 4.8 (``"mse"``) or the leave-one-out error
     (``"press"``: for least squares an SVD of the design, ``e_i / (1 - h_ii)`` with the hat
     matrix's diagonal from its kept left singular vectors; for interpolation every knot's two
     nearest points from a k-d tree, the left-out prediction replacing the knots whose nearest

@@ -1,4 +1,5 @@
-"""Learning steps per second of quantized Q-learning on the inverted pendulum (mgap_jax.quantized).
+"""Learning steps per second of quantized Q-learning on the inverted pendulum
+(mgap_jax.core.quantized).
 
 Usage: ``python benchmarks/pendulum.py [--quick]``; writes ``benchmarks/results/pendulum.json``
 (atomically) and prints a short table.
@@ -9,12 +10,13 @@ of Table XII, outer region ``|theta| <= 12`` deg), Table VIII's ``alpha = 0.01``
 0 over the first 80 % of the episodes (the package's schedule, shortened with the budget). A
 "step" is one decision: an RK4 integration over 0.05 s plus the Q-learning update.
 
-* ``batch``: 64 seeds in one compiled call of :func:`mgap_jax.quantized.learn_level`,
+* ``batch``: 64 seeds in one compiled call of :func:`mgap_jax.core.quantized.learn_level`,
   compilation excluded (warmed up once), the median over repetitions of steps / seconds;
 * ``baseline``: the same learning written as a sequential NumPy/Python loop (Python floats for
   the physics, a NumPy array for Q, random numbers drawn in blocks with NumPy), one seed, one step
   at a time, timed for a few seconds. Before timing, it is checked against
-  :func:`mgap_jax.quantized.run_steps` on the same random numbers in float64: visits and episode
+  :func:`mgap_jax.core.quantized.run_steps` on the same random numbers in float64: visits and
+  episode
   lengths must be equal and the action values agree to round-off.
 """
 
@@ -34,7 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 from mgap_jax.envs import pendulum
 
-from mgap_jax import float64, quantized
+from mgap_jax import float64
+from mgap_jax.core import quantized
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from qlearning_throughput import machine, write_atomically  # noqa: E402

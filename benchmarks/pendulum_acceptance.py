@@ -6,7 +6,7 @@ Usage: ``python benchmarks/pendulum_acceptance.py [--seeds 8] [--episodes 5000] 
 Both cases of Ch. VII.C learn for a batch of seeds in one compiled call per level, with Table
 VIII's ``alpha = 0.01``, ``gamma = 0.7``, ``dt = 0.05`` s and 50 s episodes, ``episodes`` per level
 and the package's exploration schedule (epsilon from 1 to 0 over the first 80 % of a level's
-episodes, :class:`mgap_jax.quantized.LearningSettings`):
+episodes, :class:`mgap_jax.core.quantized.LearningSettings`):
 
 * Case 1, ``pendulum-q``: Q-learning on one level, +-15 N, 1 deg x 1 deg/s, goal
   ``|theta| <= 2`` deg;
@@ -31,7 +31,8 @@ import jax
 import numpy as np
 from mgap_jax.envs import pendulum
 
-from mgap_jax import plots_dynamic, quantized
+from mgap_jax.core import quantized
+from mgap_jax.report import plots_dynamic
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from qlearning_throughput import machine, write_atomically  # noqa: E402

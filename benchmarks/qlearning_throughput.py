@@ -1,4 +1,4 @@
-"""Environment steps per second of the compiled Q-learning block (mgap_jax.qlearning).
+"""Environment steps per second of the compiled Q-learning block (mgap_jax.core.qlearning).
 
 Usage: ``python benchmarks/qlearning_throughput.py [--quick]``; writes
 ``benchmarks/results/qlearning.json`` (atomically) and prints a short table.
@@ -54,8 +54,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mgap_jax import qlearning as ql  # noqa: E402
-from mgap_jax.grids import Grid  # noqa: E402
+from mgap_jax.core import qlearning as ql  # noqa: E402
+from mgap_jax.core.grids import Grid  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "qlearning.json"
 

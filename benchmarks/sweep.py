@@ -7,7 +7,8 @@ Workload: ``thermal-2d`` (one thermal, AAG + PC, 5000 episodes per level and reg
 grid of ``learning.alpha`` x ``learning.gamma`` times 4 seeds: 64 runs. Both keys are batched, so
 the sweep is one group: one ``driver.run`` of 64 runs.
 
-* ``seconds``: ``mgap_jax.sweep.sweep`` over the grid, in a fresh process, compilation included.
+* ``seconds``: ``mgap_jax.runs.sweep.sweep`` over the grid, in a fresh process, compilation
+included.
 * ``seconds_processes``: the same runs as ``mgap run CONFIG`` processes one after another (each
   with a TOML file of its grid point and seed), what a user does without the sweep command;
   ``--processes`` of them are timed and the time is scaled to 64.
@@ -35,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from qlearning_throughput import machine, write_atomically  # noqa: E402
 
 from mgap_jax import config as config_module  # noqa: E402
-from mgap_jax import driver, presets, sweep  # noqa: E402
+from mgap_jax.runs import driver, presets, sweep  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sweep.json"
 TARGETS = dict(ratio_processes=8.0, ratio_in_process=1.5)

@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 
 from mgap_jax.config import ConfigError, check, from_mapping
-from mgap_jax.grids import Grid
-from mgap_jax.problem import Goal, GridProblem, problem_section
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.problem import Goal, GridProblem, problem_section
 
 STATES = ("thickness", "camber", "location", "alpha")
 UNITS = {"thickness": "% chord", "camber": "% chord", "location": "x/c", "alpha": "deg"}
@@ -269,7 +269,7 @@ class TableProblem(GridProblem):
 
     def _memory(self, n_points: int) -> tuple[float, str, str] | None:
         """``(bytes, key, what)``: the estimate of the largest arrays :meth:`_compute` holds for
-        ``n_points`` points, checked against :func:`mgap_jax.limits.check` before computing;
+        ``n_points`` points, checked against :func:`mgap_jax.core.limits.check` before computing;
         ``None``: no estimate."""
         return None
 
@@ -298,7 +298,7 @@ class TableProblem(GridProblem):
                     path = None
         estimate = self._memory(len(points))
         if estimate is not None:
-            from mgap_jax import limits
+            from mgap_jax.core import limits
 
             limits.check(*estimate)
         table = self._compute(points)

@@ -23,7 +23,7 @@ the rate ``sqrt((M + m) g / (M l)) = 1.534 1/s`` and a constant force ``F`` hold
 The gymnax-style environment (:func:`reset`, :func:`step`, parameters in :class:`PendulumParams`)
 is Case 1 of the dissertation: reward of Table VII, episode ended when ``|theta| > fall_angle``
 or after ``max_steps`` decisions. The learning problems are built by :func:`problem` on
-:mod:`mgap_jax.quantized`: the learning coordinates are ``(theta, theta_d)`` in degrees and
+:mod:`mgap_jax.core.quantized`: the learning coordinates are ``(theta, theta_d)`` in degrees and
 degrees per second, the units of Tables VII, XI and XII; the cart states are simulated but are not
 learning states.
 
@@ -53,7 +53,7 @@ Decisions (documented where the dissertation is silent):
   dissertation's controllers reach): level 1 with ``theta`` uniform in ``|theta| <= 12`` deg and
   ``theta_d`` uniform in +-10 deg/s; a finer level with ``theta`` uniform over the region's
   extent, then ``theta_d`` uniform over the band's interval at that ``theta``
-  (:meth:`mgap_jax.quantized.Region.sample`). Inside a band, faster states are only crossed in
+  (:meth:`mgap_jax.core.quantized.Region.sample`). Inside a band, faster states are only crossed in
   transit (band 1 is 1.7 deg wide in ``theta``: at 10 deg/s it is crossed in three decisions,
   faster than +-5 N can turn the pendulum round), so starting finer levels there spends their
   episodes on one-step falls: measured over 8 seeds, starting level 2 and 3 anywhere in their
@@ -73,9 +73,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax import quantized
 from mgap_jax.config import ConfigError, check, from_mapping, to_mapping
-from mgap_jax.problem import problem_section
+from mgap_jax.core import quantized
+from mgap_jax.core.problem import problem_section
 
 NAMES = ("pendulum", "pendulum-q")
 

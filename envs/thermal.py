@@ -23,8 +23,8 @@ import jax
 import numpy as np
 
 from mgap_jax.config import ConfigError, check, from_mapping
-from mgap_jax.grids import Grid
-from mgap_jax.problem import Goal, GridProblem, problem_section
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.problem import Goal, GridProblem, problem_section
 
 from . import updraft
 

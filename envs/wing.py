@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from mgap_jax.config import ConfigError, check, from_mapping
-from mgap_jax.problem import problem_section
+from mgap_jax.core.problem import problem_section
 
 from .airfoil import TableProblem
 

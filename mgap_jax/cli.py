@@ -2,7 +2,7 @@
 
 Errors in what the user gave (a config key, a preset name, an output directory) are reported in
 one line naming the problem, with exit status 2 and no traceback. Before any work the output
-paths are probed for writability and a run's memory is estimated (:mod:`mgap_jax.limits`).
+paths are probed for writability and a run's memory is estimated (:mod:`mgap_jax.core.limits`).
 """
 
 from __future__ import annotations
@@ -63,8 +63,8 @@ def _default_out(name: str) -> Path:
 
 def _resolve(name_or_path: str):
     """The configuration of a preset name or a TOML path (a directory is refused by name)."""
-    from mgap_jax import presets
     from mgap_jax.config import ConfigError
+    from mgap_jax.runs import presets
 
     if Path(name_or_path).is_dir():
         raise ConfigError(f"config: {name_or_path} is a directory (expected a preset name or a "
@@ -86,7 +86,7 @@ def _check_flag(value, flag: str, *, lo=None, hi=None, integer: bool = False) ->
 
 def _check_figure_path(target: Path, flag: str) -> None:
     """Refuse, before any work, a figure path that is a directory or cannot be written."""
-    from mgap_jax import results
+    from mgap_jax.runs import results
 
     if target.is_dir():
         raise FileExistsError(f"{flag}: {target} is a directory (expected a figure file name, "
@@ -113,7 +113,9 @@ def _flag_values(config, flags):
 
 
 def _run(args) -> int:
-    from mgap_jax import driver, limits, report, results
+    from mgap_jax.core import limits
+    from mgap_jax.report import markdown as report
+    from mgap_jax.runs import driver, results
 
     config = _resolve(args.config)
     config = _flag_values(config, [("--seed", "run", "seed", args.seed),
@@ -127,7 +129,7 @@ def _run(args) -> int:
     if config.study.enabled:
         return _run_study(config, out, args)
     problem = driver.build_problem(config)
-    from mgap_jax import dynamic
+    from mgap_jax.runs import dynamic
 
     if dynamic.is_quantized(problem):
         return _run_dynamic(config, problem, out, args)
@@ -144,7 +146,7 @@ def _run(args) -> int:
 
 
 def _run_dynamic(config, problem, out: Path, args) -> int:
-    from mgap_jax import dynamic
+    from mgap_jax.runs import dynamic
 
     bar = _Bar(args.quiet)
     try:
@@ -178,7 +180,9 @@ def _simulation_table(runs) -> str:
 
 
 def _simulate(args) -> int:
-    from mgap_jax import dynamic, limits, plots_dynamic, results
+    from mgap_jax.core import limits
+    from mgap_jax.report import plots_dynamic
+    from mgap_jax.runs import dynamic, results
 
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ValueError(f"--seconds: expected a positive, finite duration, got "
@@ -225,7 +229,7 @@ def _simulate(args) -> int:
 
 
 def _run_study(config, out: Path, args) -> int:
-    from mgap_jax import study
+    from mgap_jax.runs import study
 
     bar = _Bar(args.quiet)
     try:
@@ -322,7 +326,7 @@ def _sweep(args) -> int:
 def _sweep_here(args) -> int:
     import jax
 
-    from mgap_jax import sweep
+    from mgap_jax.runs import sweep
 
     _check_flag(args.max_runs, "--max-runs", lo=1, integer=True)
 
@@ -348,8 +352,8 @@ def _sweep_here(args) -> int:
 
 
 def _list(args) -> int:
-    from mgap_jax import presets
     from mgap_jax.envs import DESCRIPTIONS
+    from mgap_jax.runs import presets
 
     print("problems:")
     for name, text in DESCRIPTIONS.items():
@@ -361,7 +365,8 @@ def _list(args) -> int:
 
 
 def _plot(args) -> int:
-    from mgap_jax import dynamic, plots, results, study
+    from mgap_jax.report import plots
+    from mgap_jax.runs import dynamic, results, study
 
     out = Path(args.out) if args.out else Path(args.run_dir)
     results.check_writable(out / "figure.png", "--out")
@@ -386,7 +391,7 @@ def _plot(args) -> int:
 def _fit(args) -> int:
     import json
 
-    from mgap_jax import approximation, limits
+    from mgap_jax.core import approximation, limits
 
     _check_flag(args.seed, "--seed", lo=0, hi=limits.SEED_MAX, integer=True)
     _check_flag(args.max_gene, "--max-gene", lo=0, hi=15, integer=True)
@@ -429,7 +434,7 @@ def _airfoil(args) -> int:
 
     import numpy as np
 
-    from mgap_jax import limits
+    from mgap_jax.core import limits
     from mgap_jax.envs import airfoil, naca, panel2d, validity
 
     t, m, p, alpha = args.thickness, args.camber, args.location, args.alpha
@@ -472,7 +477,7 @@ def _airfoil(args) -> int:
               f"{values['cd']:.6f} (pressure), cm_le {values['cm_le']:.5f}, cm_c4 "
               f"{values['cm_c4']:.5f} (nose-up positive)")
     if args.plot:
-        from mgap_jax import plots
+        from mgap_jax.report import plots
 
         default = f"{name.replace(' ', '_').lower()}_alpha{alpha:g}.png"
         target = Path(args.plot_out) if args.plot_out else Path(default)
@@ -499,7 +504,7 @@ def _wing(args) -> int:
 
     import numpy as np
 
-    from mgap_jax import limits
+    from mgap_jax.core import limits
     from mgap_jax.envs import panel3d, validity, wing, wingmesh
 
     root = _naca_digits(args.root, "root")
@@ -567,7 +572,7 @@ def _wing(args) -> int:
               f"pressure-integrated {values['CD_pressure']:.6f}), CL/CD {values['CL_CD']:.3f}, "
               f"Cm {values['Cm']:.5f} (about the root leading edge, nose-up positive)")
     if args.plot:
-        from mgap_jax import plots_wing
+        from mgap_jax.report import plots_wing
 
         default = (f"wing_b{args.span:g}_cr{args.root_chord:g}_ct{args.tip_chord:g}_"
                    f"sweep{args.sweep:g}_alpha{args.alpha:g}.png")
@@ -724,7 +729,7 @@ def parser() -> argparse.ArgumentParser:
     simulation.add_argument("--quiet", action="store_true")
     simulation.set_defaults(handler=_simulate)
 
-    from mgap_jax import reproduce
+    from mgap_jax.reproduction import reproduce
 
     reproduce.add_parser(commands)
 

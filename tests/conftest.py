@@ -18,7 +18,7 @@ import pytest  # noqa: E402
 
 from mgap_jax import config as config_module  # noqa: E402
 from mgap_jax import float64  # noqa: E402
-from mgap_jax.problem import Goal, GridProblem  # noqa: E402
+from mgap_jax.core.problem import Goal, GridProblem  # noqa: E402
 
 # The command's persistent compilation cache stays off in tests (cli.main runs in-process here
 # and would otherwise write to the user's cache); test_cli checks it separately.

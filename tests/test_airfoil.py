@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from mgap_jax.envs import airfoil
 
-from mgap_jax import driver, presets
 from mgap_jax.config import ConfigError
-from mgap_jax.grids import Grid
+from mgap_jax.core.grids import Grid
+from mgap_jax.runs import driver, presets
 
 
 @pytest.fixture(autouse=True)
@@ -123,7 +123,7 @@ def test_airfoil_aag_pc_regions_follow_the_cl_ridge():
         assert 1.5 <= region.grid.lower[1] and region.grid.upper[1] <= 3.0
         assert region.goal.any()
     assert result.final_success[0] >= 0.98
-    from mgap_jax import plots
+    from mgap_jax.report import plots
 
     _, points, coefficients, success = plots.greedy_episode(result, problem)
     assert success and abs(coefficients["cl"][-1] - 0.3) <= 0.001 + 1e-9

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from mgap_jax import approximation, cli
+from mgap_jax import cli
+from mgap_jax.core import approximation
 
 
 @pytest.mark.slow  # about 17 s on 2 cores

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from mgap_jax import basis as B
+from mgap_jax.core import basis as B
 
 
 def _index(family, b):

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from conftest import bowl_config
 
-from mgap_jax import driver, presets
-from mgap_jax import policy as pc
-from mgap_jax.qlearning import RegionTables
+from mgap_jax.core import policy as pc
+from mgap_jax.core.qlearning import RegionTables
+from mgap_jax.runs import driver, presets
 
 
 def _per_run(result) -> dict[str, object]:

@@ -16,7 +16,7 @@ SCRIPT = textwrap.dedent("""
     import jax
     sys.path.insert(0, {tests!r})
     from conftest import BowlProblem, bowl_config
-    from mgap_jax import driver, sweep
+    from mgap_jax.runs import driver, sweep
     from mgap_jax.envs import PROBLEMS
     PROBLEMS["bowl"] = lambda raw: BowlProblem()
     config = bowl_config(budget={{"episodes": 200}}, pc={{"every": 100, "rollouts": 100}},

@@ -7,9 +7,9 @@ import pytest
 from conftest import bowl_config
 
 from mgap_jax import config as config_module
-from mgap_jax import driver, presets, results
 from mgap_jax.config import ConfigError
-from mgap_jax.grids import Grid
+from mgap_jax.core.grids import Grid
+from mgap_jax.runs import driver, presets, results
 
 
 def _config(**sections):

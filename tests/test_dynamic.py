@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from mgap_jax.envs import pendulum
 
-from mgap_jax import cli, driver, dynamic, presets, quantized
+from mgap_jax import cli
 from mgap_jax.config import ConfigError
+from mgap_jax.core import quantized
+from mgap_jax.runs import driver, dynamic, presets
 
 
 def _small(name="pendulum-aag", episodes=60, seeds=2):

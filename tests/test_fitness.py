@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgap_jax import approximation
-from mgap_jax import basis as B
 from mgap_jax import config as config_module
+from mgap_jax.core import approximation
+from mgap_jax.core import basis as B
 
 
 def _index(family, b):

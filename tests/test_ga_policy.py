@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from conftest import bowl_config
 
-from mgap_jax import basis, controller, driver, results
 from mgap_jax import config as config_module
-from mgap_jax.ga_policy import GAPolicy
-from mgap_jax.grids import Grid
+from mgap_jax.core import basis, controller
+from mgap_jax.core.ga_policy import GAPolicy
+from mgap_jax.core.grids import Grid
+from mgap_jax.runs import driver, results
 
 
 def _config(**sections):
@@ -279,7 +280,7 @@ def test_bad_ga_settings_name_the_key(section, match):
 
 
 def test_every_preset_loads_and_the_ga_presets_are_as_named():
-    from mgap_jax import presets
+    from mgap_jax.runs import presets
 
     for name in presets.names():
         config = presets.load(name)
@@ -295,7 +296,7 @@ def test_every_preset_loads_and_the_ga_presets_are_as_named():
 @pytest.mark.slow
 @pytest.mark.long  # a whole thermal-2d-mgap run
 def test_thermal_2d_mgap_reproduces_the_regions_and_keeps_success():
-    from mgap_jax import presets
+    from mgap_jax.runs import presets
 
     result = driver.run(presets.load("thermal-2d-mgap"))
     boxes = np.array([(r.grid.lower, r.grid.upper) for r in result.regions[1:]])

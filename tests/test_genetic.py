@@ -1,4 +1,4 @@
-"""The bitstring GA (mgap_jax.genetic): operators on fixed random numbers, and whole runs."""
+"""The bitstring GA (mgap_jax.core.genetic): operators on fixed random numbers, and whole runs."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mgap_jax import genetic as G
+from mgap_jax.core import genetic as G
 
 CONFIG = G.GAConfig()
 SHORT = G.GAConfig(max_generations=5, stall_generations=10)

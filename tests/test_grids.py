@@ -4,7 +4,7 @@ dissertation's published single-resolution counts."""
 import numpy as np
 import pytest
 
-from mgap_jax.grids import (
+from mgap_jax.core.grids import (
     Grid,
     axis_points,
     multi_resolution_vertex_count,

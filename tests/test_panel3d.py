@@ -337,7 +337,7 @@ def test_bad_mesh_is_refused():
 
 
 def test_draw_wing_writes_a_png(tmp_path, x64, small_half):
-    from mgap_jax import plots_wing
+    from mgap_jax.report import plots_wing
 
     mesh = wingmesh.mesh(np.array([8.0, 12.0]), np.array([3.0, 2.0]), np.array([1.0, 0.5]),
                          np.array([15.0, 25.0]), dihedral_deg=4.0, twist_deg=-2.0, **SMALL)

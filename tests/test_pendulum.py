@@ -12,8 +12,9 @@ import pytest
 from mgap_jax.envs import pendulum
 from scipy.integrate import solve_ivp
 
-from mgap_jax import plots_dynamic, quantized
 from mgap_jax.config import ConfigError
+from mgap_jax.core import quantized
+from mgap_jax.report import plots_dynamic
 
 PARAMS = pendulum.PendulumParams()
 

@@ -1,4 +1,4 @@
-"""Tests of mgap_jax/plots.py on small hand-made results (and one real thermal field).
+"""Tests of mgap_jax/report/plots.py on small hand-made results (and one real thermal field).
 
 The results are built directly from :class:`RegionRecord` objects: a level-1 region on
 ``[0, 100]^2`` at spacing 25, level-2 ROIs at spacing 5 (overlapping boxes), optionally a level-3
@@ -16,9 +16,9 @@ from matplotlib import image as mpimg
 from matplotlib.colors import to_rgba
 
 from mgap_jax import config as config_module
-from mgap_jax import plots
-from mgap_jax.grids import Grid
-from mgap_jax.results import LevelRecord, RegionRecord, Result
+from mgap_jax.core.grids import Grid
+from mgap_jax.report import plots
+from mgap_jax.runs.results import LevelRecord, RegionRecord, Result
 
 TABLE_XL = {0: "blue", 1: "cyan", 2: "yellow", 3: "red"}  # -h x1, +h x1, -h x2, +h x2
 
@@ -323,7 +323,7 @@ def test_policy_legend_names_actions():
 
 @pytest.fixture(scope="module")
 def thermal_problem():
-    from mgap_jax import driver
+    from mgap_jax.runs import driver
 
     return driver.build_problem(config_module.from_dict({"problem": {"name": "thermal"}}))
 
@@ -363,7 +363,7 @@ def test_field_height_of_a_three_dimensional_result():
 
 
 def test_updraft_field_of_a_three_dimensional_thermal_result(tmp_path, thermal_problem):
-    from mgap_jax import driver
+    from mgap_jax.runs import driver
 
     table = {"name": "thermal", "dims": 3}
     problem = driver.build_problem(config_module.from_dict({"problem": table}))

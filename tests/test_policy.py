@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax import policy as pc
-from mgap_jax.grids import Grid
-from mgap_jax.qlearning import RegionTables
+from mgap_jax.core import policy as pc
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.qlearning import RegionTables
 
 
 def _tables(grid: Grid, goal: np.ndarray, pad: int = 0) -> RegionTables:

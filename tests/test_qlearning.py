@@ -1,4 +1,4 @@
-"""Tests of mgap_jax/qlearning.py against a plain sequential reference written here.
+"""Tests of mgap_jax/core/qlearning.py against a plain sequential reference written here.
 
 The reference below is a direct transcription of the algorithm (SPEC 1, Lampton 2009 Eq. 2.16)
 as Python loops over steps with NumPy float32 scalars: it does not call the module's internals
@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mgap_jax import qlearning as ql
-from mgap_jax.grids import Grid
+from mgap_jax.core import qlearning as ql
+from mgap_jax.core.grids import Grid
 
 F = np.float32
 RTOL, ATOL = 1e-5, 1e-6

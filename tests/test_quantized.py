@@ -1,4 +1,4 @@
-"""Tests of mgap_jax/quantized.py: regions, the quantized Q-learning block against plain NumPy
+"""Tests of mgap_jax/core/quantized.py: regions, the quantized Q-learning block against plain NumPy
 references written here, batches of seeds, carry-over, the result file and the controller."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from mgap_jax.envs import pendulum
 
-from mgap_jax import quantized as qz
+from mgap_jax.core import quantized as qz
 
 # ------------------------------------------------------------------------------------ regions
 

@@ -9,12 +9,12 @@ import pytest
 from conftest import BowlProblem, bowl_config
 
 from mgap_jax import config as config_module
-from mgap_jax import controller as controller_module
-from mgap_jax import driver, presets
-from mgap_jax import policy as pc
 from mgap_jax.config import ConfigError
-from mgap_jax.grids import Grid
-from mgap_jax.qlearning import RegionTables, uniform_index
+from mgap_jax.core import controller as controller_module
+from mgap_jax.core import policy as pc
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.qlearning import RegionTables, uniform_index
+from mgap_jax.runs import driver, presets
 
 
 def _tables(grid: Grid, goal: np.ndarray, pad: int = 0) -> RegionTables:

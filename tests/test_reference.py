@@ -1,6 +1,6 @@
 """The dissertation's figures beside a run's."""
 
-from mgap_jax import reference
+from mgap_jax.reproduction import reference
 
 
 def test_spans_join_neighbouring_grid_values_only():

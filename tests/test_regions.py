@@ -1,4 +1,4 @@
-"""Tests of mgap_jax/regions.py (Regions Of Interest, Lampton 2009 Ch. III.C-D, SPEC 3).
+"""Tests of mgap_jax/core/regions.py (Regions Of Interest, Lampton 2009 Ch. III.C-D, SPEC 3).
 
 References are independent of the module: boxes worked by hand, SciPy's ``fclusterdata`` and
 ``fcluster`` for the clustering, affine functions (which multilinear interpolation reproduces)
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy.cluster.hierarchy import fcluster, fclusterdata, linkage
 
-from mgap_jax.grids import Grid
-from mgap_jax.regions import (
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.regions import (
     Region,
     box_contains,
     carry_over,

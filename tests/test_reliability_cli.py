@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgap_jax import cli, driver, regions, results, sweep
+from mgap_jax import cli
 from mgap_jax.config import ConfigError
+from mgap_jax.core import regions
+from mgap_jax.runs import driver, results, sweep
 
 
 def _refused(capsys, argv) -> str:
@@ -67,7 +69,7 @@ def test_seed_keys_are_refused_as_grid_keys(tmp_path, capsys, monkeypatch, item)
     assert f"--grid {key}" in message and "--seeds" in message, message
     assert _files(tmp_path) == []
     full = key if key.startswith("run.") else f"run.{key}"
-    from mgap_jax import presets
+    from mgap_jax.runs import presets
 
     with pytest.raises(ConfigError, match="cannot be a grid key"):
         sweep.sweep(presets.resolve("thermal-2d"), {full: [0, 7]}, 1)
@@ -186,7 +188,7 @@ def _unwritable(directory: str) -> bool:
 
 def test_memory_is_estimated_before_anything_is_allocated(tmp_path, capsys, monkeypatch):
     _no_work(monkeypatch)
-    from mgap_jax import approximation
+    from mgap_jax.core import approximation
 
     monkeypatch.setattr(approximation, "fit", lambda *a, **k: pytest.fail("the fit started"))
     inputs = tmp_path / "inputs"
@@ -251,7 +253,7 @@ def test_a_later_level_over_the_ceiling_stops_the_run_and_keeps_what_was_learned
     reason in the summary, and the levels learned are those of the unbounded run (bitwise)."""
     from conftest import BowlProblem, bowl_config
 
-    from mgap_jax import limits
+    from mgap_jax.core import limits
 
     config = bowl_config(aag={"levels": 2, "gf": 0.25})
     problem = BowlProblem()

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from mgap_jax.envs import airfoil, panel2d, panel3d, wing
 
-from mgap_jax import cli, limits
+from mgap_jax import cli
 from mgap_jax.config import ConfigError
+from mgap_jax.core import limits
 
 # a cheap airfoil table: 3 x 3 sections of 20 panels
 RAW = {"name": "airfoil", "states": ["thickness", "camber"], "spacing": [4.0, 2.5],
@@ -34,7 +35,7 @@ def _airfoil(**keys):
 
 
 def _points(problem):
-    from mgap_jax.grids import Grid
+    from mgap_jax.core.grids import Grid
 
     return Grid.make(problem.lower, problem.upper, problem.spacing).vertices()
 

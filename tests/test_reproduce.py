@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from mgap_jax import presets, reference, reproduce
+from mgap_jax.reproduction import reference, reproduce
+from mgap_jax.runs import presets
 
 
 def _run_record(name, runs, **shared):

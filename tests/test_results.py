@@ -2,7 +2,7 @@
 
 import pytest
 
-from mgap_jax import results
+from mgap_jax.runs import results
 
 
 def test_an_interrupted_write_leaves_nothing(tmp_path):

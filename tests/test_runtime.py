@@ -19,7 +19,8 @@ def _python(code: str) -> dict:
 
 def test_importing_the_package_and_its_modules_changes_no_xla_flags():
     got = _python(
-        "import json, os, mgap_jax.cli, mgap_jax.driver, mgap_jax.envs, mgap_jax.reproduce\n"
+        "import json, os, mgap_jax.cli, mgap_jax.runs.driver, mgap_jax.envs\n"
+        "import mgap_jax.reproduction.reproduce\n"
         "from jax._src import xla_bridge\n"
         "print(json.dumps({'flags': os.environ.get('XLA_FLAGS'),"
         " 'started': xla_bridge.backends_are_initialized()}))")

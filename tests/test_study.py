@@ -11,9 +11,9 @@ from conftest import BowlProblem, bowl_config
 from mgap_jax.envs import PROBLEMS
 
 from mgap_jax import config as config_module
-from mgap_jax import driver, study
 from mgap_jax.config import ConfigError
-from mgap_jax.grids import Grid
+from mgap_jax.core.grids import Grid
+from mgap_jax.runs import driver, study
 
 
 def _bowl(raw):

@@ -9,8 +9,9 @@ import pytest
 from conftest import BowlProblem, bowl_config
 from mgap_jax.envs import PROBLEMS
 
-from mgap_jax import cli, driver, sweep
+from mgap_jax import cli
 from mgap_jax.config import ConfigError
+from mgap_jax.runs import driver, sweep
 
 
 @pytest.fixture(autouse=True)

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from mgap_jax import reproduce, verdicts
-from mgap_jax.verdicts import judge, judge_detail
+from mgap_jax.reproduction import reproduce, verdicts
+from mgap_jax.reproduction.verdicts import judge, judge_detail
 
 
 def test_a_median_far_from_the_value_is_not_within_however_wide_our_range():

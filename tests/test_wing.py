@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from mgap_jax.envs import panel3d, wing
 
-from mgap_jax import cli, driver, grids, presets, results
+from mgap_jax import cli
 from mgap_jax.config import ConfigError
+from mgap_jax.core import grids
+from mgap_jax.runs import driver, presets, results
 
 COARSE = {"n_chord": 6, "n_span": 3}  # a cheap mesh for learning-problem tests
 

@@ -11,7 +11,7 @@ is a configuration with a ``[study]`` table (:class:`mgap_jax.config.StudyConfig
   rate, rewards). Each is a block of *runs* of the batch, one run per seed.
 
 Every learning variant meets every problem variant for every seed in one call of the learner
-(:func:`mgap_jax.driver.learn_level`), so a study costs one compilation. The seeds are the same
+(:func:`mgap_jax.runs.driver.learn_level`), so a study costs one compilation. The seeds are the same
 in every variant (common random numbers), which makes the comparisons less noisy.
 
 A ``series`` then drives the greedy controllers of named problem variants in turn,
@@ -36,11 +36,12 @@ from typing import Any
 import numpy as np
 
 from mgap_jax import config as config_module
-from mgap_jax import driver, reference
+from mgap_jax.runs import driver
+from mgap_jax.reproduction import reference
 from mgap_jax.config import Config, ConfigError, LearningConfig
-from mgap_jax.grids import Grid
-from mgap_jax.problem import GridProblem
-from mgap_jax.results import RegionRecord, dumps_json, write_atomically
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.problem import GridProblem
+from mgap_jax.runs.results import RegionRecord, dumps_json, write_atomically
 
 # Learning keys a variant may change without changing the compiled program.
 BATCHED = driver.BATCHED_LEARNING
@@ -444,7 +445,7 @@ def markdown(data: Mapping[str, Any], figures: Sequence[str] = ()) -> str:
 
 
 def _curves_figure(data, by: str):
-    from mgap_jax.plots import _new_figure
+    from mgap_jax.report.plots import _new_figure
 
     outer = "problem" if by == "learning" else "learning"
     panels = [v["name"] for v in data[f"{outer}_variants"]]
@@ -473,7 +474,7 @@ def _curves_figure(data, by: str):
 def _value_figure(data, saved):
     import matplotlib
 
-    from mgap_jax.plots import _new_figure
+    from mgap_jax.report.plots import _new_figure
 
     problems, learnings = data["problem_variants"], data["learning_variants"]
     n_seeds = len(data["seeds"])
@@ -504,7 +505,7 @@ def _value_figure(data, saved):
 
 
 def _series_figures(data):
-    from mgap_jax.plots import _new_figure
+    from mgap_jax.report.plots import _new_figure
 
     series = data["series"]
     names, units = data["state_names"], data["state_units"]
@@ -545,7 +546,7 @@ def _series_figures(data):
 def draw_all(data: Mapping[str, Any], saved: Mapping[str, np.ndarray],
              directory: str | Path) -> list[str]:
     """Draw the study's figures into ``directory``; returns their file names."""
-    from mgap_jax.plots import _save
+    from mgap_jax.report.plots import _save
 
     directory = Path(directory)
     names = []

@@ -13,7 +13,7 @@ with the action values carried over (SPEC 3).
 Components: ``pc.enabled`` switches the stopping rule (without it every region learns its whole
 budget, and the pauses only record the success curve); ``aag.enabled`` switches refinement (without
 it there is one level). With ``ga.enabled`` the GA's approximations of the action tables
-(:class:`mgap_jax.ga_policy.GAPolicy`) are the pause's :class:`PolicySource`; any other source
+(:class:`mgap_jax.core.ga_policy.GAPolicy`) are the pause's :class:`PolicySource`; any other source
 can be plugged in the same way.
 """
 
@@ -30,15 +30,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax import controller as controller_module
-from mgap_jax import limits
-from mgap_jax import policy as pc
-from mgap_jax import qlearning as ql
-from mgap_jax import regions as roi
+from mgap_jax.core import controller as controller_module
+from mgap_jax.core import limits
+from mgap_jax.core import policy as pc
+from mgap_jax.core import qlearning as ql
+from mgap_jax.core import regions as roi
 from mgap_jax.config import Config, ConfigError
-from mgap_jax.grids import Grid
-from mgap_jax.problem import GridProblem
-from mgap_jax.results import LevelRecord, RegionRecord, Result
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.problem import GridProblem
+from mgap_jax.runs.results import LevelRecord, RegionRecord, Result
 
 
 class PolicySource(Protocol):
@@ -85,7 +85,7 @@ def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[flo
     thermal, airfoil and wing problems; ``None`` for others. Errors in the table are the
     problem's own :class:`~mgap_jax.config.ConfigError`."""
     from mgap_jax.config import from_mapping
-    from mgap_jax.problem import problem_section
+    from mgap_jax.core.problem import problem_section
 
     raw = config.problem
     name = raw.get("name")
@@ -242,7 +242,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                 key_regions: Sequence[int] | None = None) -> list[RegionRecord]:
     """Learn every region of one level for every run; returns one record per region.
 
-    ``params`` replaces fields of :class:`~mgap_jax.qlearning.LearnParams` per item: arrays
+    ``params`` replaces fields of :class:`~mgap_jax.core.qlearning.LearnParams` per item: arrays
     broadcastable to ``(runs, regions)`` (a study's learning variants along the runs, its
     problem variants' goal values along the regions); the rest come from ``config``.
     ``key_regions`` gives the index each region's random keys are folded with (by default its
@@ -405,13 +405,13 @@ def _learnable(region: _Region) -> bool:
 
 
 # Learning keys that may differ between the runs of one batch: they enter the compiled block as
-# per-item scalars (:class:`mgap_jax.qlearning.LearnParams`), so no recompilation.
+# per-item scalars (:class:`mgap_jax.core.qlearning.LearnParams`), so no recompilation.
 BATCHED_LEARNING = ("alpha", "gamma", "gamma_start", "epsilon_start", "epsilon_end",
                     "boundary_reward", "goal_reward")
 
 
 def run_learning_params(learnings: Sequence[Any]) -> dict[str, np.ndarray]:
-    """Per-run :class:`~mgap_jax.qlearning.LearnParams` fields ``(runs, 1)`` from one
+    """Per-run :class:`~mgap_jax.core.qlearning.LearnParams` fields ``(runs, 1)`` from one
     :class:`~mgap_jax.config.LearningConfig` per run (for :func:`learn_level`'s ``params``)."""
 
     def column(values):
@@ -484,7 +484,7 @@ def run(config: Config, *, problem: GridProblem | None = None,
     n_actions = 2 * problem.ndim
 
     if policy_source is None and config.ga.enabled:
-        from mgap_jax.ga_policy import GAPolicy
+        from mgap_jax.core.ga_policy import GAPolicy
 
         policy_source = GAPolicy(config, seeds)
     grid = Grid.make(problem.lower, problem.upper, problem.spacing)

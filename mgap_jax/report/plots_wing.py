@@ -4,7 +4,8 @@
 image of the solved half mirrored across ``y = 0``) with every panel coloured by its pressure
 coefficient and a colour bar, and the spanwise load ``c cl / c_ref`` against ``y`` from the panel
 pressures and from the wake circulation (Kutta-Joukowski). Drawn on a
-:class:`matplotlib.figure.Figure` with the Agg canvas (:func:`mgap_jax.plots._new_figure`), never
+:class:`matplotlib.figure.Figure` with the Agg canvas (:func:`mgap_jax.report.plots._new_figure`),
+never
 through ``pyplot``.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.collections import PolyCollection
 
-from mgap_jax.plots import _new_figure, _save
+from mgap_jax.report.plots import _new_figure, _save
 
 __all__ = ["draw_wing"]
 

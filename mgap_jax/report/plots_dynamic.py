@@ -22,8 +22,8 @@ import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 
-from mgap_jax import quantized
-from mgap_jax.plots import _new_figure, _save
+from mgap_jax.core import quantized
+from mgap_jax.report.plots import _new_figure, _save
 
 #: Table X: the colour of a negative and of a positive force.
 NEGATIVE_COLOUR, POSITIVE_COLOUR = "blue", "red"

@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mgap_jax import reference
-from mgap_jax import results as results_module
+from mgap_jax.reproduction import reference
+from mgap_jax.runs import results as results_module
 
 
 def _box(lower, upper, digits: int = 4) -> str:

@@ -52,7 +52,7 @@ class GridProblem(ABC):
       state_names, state_units: one per state variable.
       lower, upper: the state space limits.
       spacing: the level-1 spacing ``h^1``.
-      reward: the reward kind of :mod:`mgap_jax.qlearning`.
+      reward: the reward kind of :mod:`mgap_jax.core.qlearning`.
       goal: the :class:`Goal` of level 1.
       goal_factor: ``gw``, or ``None`` to shrink the goal range by ``gf``.
     """

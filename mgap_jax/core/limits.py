@@ -8,11 +8,11 @@ ceiling: the environment variable ``MGAP_MEMORY_LIMIT`` (bytes, or with a unit: 
 ``/proc/meminfo``; the physical memory where that is not readable).
 
 :func:`check_run` estimates a run's first level from its configuration alone (the grid from the
-spacing and bounds, read by :func:`mgap_jax.driver.problem_box`, the runs, the rollouts, the
+spacing and bounds, read by :func:`mgap_jax.runs.driver.problem_box`, the runs, the rollouts, the
 GA's design matrices) before the problem is built; :func:`estimate_fit` the GA's largest
 design matrix of ``mgap fit``. The pseudo-goals'
 clustering needs no such bound: past a quarter of the ceiling it runs without the quadratic
-distance matrix (:func:`mgap_jax.regions.single_linkage`).
+distance matrix (:func:`mgap_jax.core.regions.single_linkage`).
 """
 
 from __future__ import annotations
@@ -145,7 +145,7 @@ def estimate_run(config, *, runs: int | None = None, box=None) -> dict | None:
     pseudo-goals, which the physics decides, and are not known before.
 
     ``box``: ``(lower, upper, spacing)`` of the level-1 grid, from the built problem or read
-    from the configuration (:func:`mgap_jax.driver.problem_box`); ``None`` (a problem whose box
+    from the configuration (:func:`mgap_jax.runs.driver.problem_box`); ``None`` (a problem whose box
     cannot be read before it is built) gives ``None``.
     """
     if box is None:
@@ -236,10 +236,10 @@ def check_run(config, *, runs: int | None = None, box=None, seeds_key: str = "ru
 def estimate_fit(n_points: float, ndim: int, *, max_gene: int = 15,
                  max_basis: int | None = None) -> tuple[float, float]:
     """``(bytes, widest)``: the GA's largest design matrix over the feasible genomes
-    (:func:`mgap_jax.basis.feasible_mask`; ``widest`` the most basis functions), held about
+    (:func:`mgap_jax.core.basis.feasible_mask`; ``widest`` the most basis functions), held about
     16 times at once in float64: ``16 * 8 * n * widest`` (a wide design's ``n x n`` factors
     are smaller than it)."""
-    from mgap_jax import basis
+    from mgap_jax.core import basis
 
     n = float(n_points)
     feasible = basis.feasible_mask(int(min(n, 2**62)), int(ndim), max_gene=int(max_gene),

@@ -1,9 +1,9 @@
 """Runs of quantized dynamic problems (the inverted pendulum, Ch. VII) from a configuration.
 
-A quantized problem (:class:`mgap_jax.quantized.QuantizedProblem`) simulates continuous dynamics
+A quantized problem (:class:`mgap_jax.core.quantized.QuantizedProblem`) simulates continuous dynamics
 and stores Q at the nearest vertex of each level's grid; its levels (action sets, quantizations,
 goal and outer regions) come from the problem, not from ``[aag]``. This module maps a
-configuration onto :func:`mgap_jax.quantized.learn`, evaluates the learned controllers by
+configuration onto :func:`mgap_jax.core.quantized.learn`, evaluates the learned controllers by
 simulation from the problem's evaluation start (Table IX) for 10 s and 300 s, and writes and
 reads run directories:
 
@@ -13,7 +13,7 @@ reads run directories:
                     length, whether the 300 s simulation fell, ``max_abs_theta_deg_after_5s``
                     and ``max_abs_theta_dot_deg_after_5s`` of the 300 s simulation
 ``learned.npz``     the action values, visits and episode histories of every level
-                    (:meth:`mgap_jax.quantized.QuantizedResult.save`)
+                    (:meth:`mgap_jax.core.quantized.QuantizedResult.save`)
 ``*.png``           for the median run: time histories and phase diagrams of the 10 s and
                     300 s simulations (Fig. 18-23), the value function and policy (Fig. 17, 21)
 ``report.md``       the table of results and the figures
@@ -37,9 +37,9 @@ from typing import Any
 import numpy as np
 
 from mgap_jax import config as config_module
-from mgap_jax import quantized
+from mgap_jax.core import quantized
 from mgap_jax.config import Config, ConfigError
-from mgap_jax.results import dumps_json, write_atomically
+from mgap_jax.runs.results import dumps_json, write_atomically
 
 SECONDS = (10.0, 300.0)
 AFTER = 5.0  # the summary's metrics count from this time on (s)
@@ -234,7 +234,7 @@ def summary(result: DynamicResult) -> dict[str, Any]:
 
 def draw_all(result: DynamicResult, directory: str | Path) -> list[str]:
     """The figures of the median run; returns the file names."""
-    from mgap_jax import plots_dynamic
+    from mgap_jax.report import plots_dynamic
 
     directory = Path(directory)
     run_index = median_run(result)
@@ -320,7 +320,7 @@ def is_run(directory: str | Path) -> bool:
 
 def load(directory: str | Path, *, simulated: bool = True) -> DynamicResult:
     """A saved run; ``simulated`` repeats its simulations (deterministic and quick)."""
-    from mgap_jax import driver
+    from mgap_jax.runs import driver
 
     directory = Path(directory)
     config = config_module.load(directory / "config.toml")

@@ -31,9 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from mgap_jax import basis, reference
+from mgap_jax.core import basis
+from mgap_jax.reproduction import reference
 from mgap_jax import config as config_module
-from mgap_jax.grids import Grid, single_resolution_vertex_count, vertex_count
+from mgap_jax.core.grids import Grid, single_resolution_vertex_count, vertex_count
 
 
 @dataclass
@@ -86,7 +87,7 @@ class RegionRecord:
 @dataclass
 class LevelRecord:
     """One level: its regions and, with the GA on, the approximations it ended with
-    (:class:`mgap_jax.ga_policy.LevelFit`)."""
+    (:class:`mgap_jax.core.ga_policy.LevelFit`)."""
 
     level: int
     spacing: tuple[float, ...]
@@ -548,10 +549,10 @@ def save(result: Result, directory: str | Path, *, force: bool = False, figures:
         np.savez_compressed(staging / "arrays.npz", **_arrays(result))
         names = []
         if figures:
-            from mgap_jax import plots
+            from mgap_jax.report import plots
 
             names = plots.draw_all(result, staging)
-        from mgap_jax import report
+        from mgap_jax.report import markdown as report
 
         (staging / "report.md").write_text(report.markdown(result, names))
 
@@ -570,7 +571,7 @@ def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
     tag = f"level{level_data['level']}"
     if f"{tag}_genomes" not in arrays:
         return None
-    from mgap_jax.ga_policy import LevelFit
+    from mgap_jax.core.ga_policy import LevelFit
 
     genomes = arrays[f"{tag}_genomes"]
     fitness = arrays[f"{tag}_approximation_fitness"]

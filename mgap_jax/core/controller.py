@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax import policy as pc
-from mgap_jax.qlearning import uniform_index
+from mgap_jax.core import policy as pc
+from mgap_jax.core.qlearning import uniform_index
 
 
 class ControllerTables(NamedTuple):
@@ -128,7 +128,7 @@ def _random_action_success_batch(tables: ControllerTables, q, keys, max_steps, r
     """:func:`_success_batch` with a fraction ``random_actions`` (traced: one compilation for
     every fraction) of random decisions: each decision takes an action drawn uniformly from all
     ``2N`` (the greedy one included) with that probability, else the greedy one; the uniforms
-    come in blocks (:func:`mgap_jax.policy.epsilon_rollouts`)."""
+    come in blocks (:func:`mgap_jax.core.policy.epsilon_rollouts`)."""
     dtype = tables.lower.dtype
     n_actions = q.shape[-1]
 

@@ -37,8 +37,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
-from mgap_jax import limits
-from mgap_jax.grids import Grid, vertex_count
+from mgap_jax.core import limits
+from mgap_jax.core.grids import Grid, vertex_count
 
 __all__ = [
     "CLUSTER_METHODS",
@@ -80,7 +80,7 @@ def single_linkage(coords: np.ndarray) -> np.ndarray:
     condensed distance matrix when it would not fit.
 
     The condensed matrix takes ``8 m (m - 1) / 2`` bytes (187 GiB for 224,000 pseudo-goals).
-    While that is at most a quarter of :func:`mgap_jax.limits.ceiling`, SciPy computes it;
+    While that is at most a quarter of :func:`mgap_jax.core.limits.ceiling`, SciPy computes it;
     beyond, the same algorithm (SciPy's ``mst_single_linkage``: Prim's minimum spanning tree
     from point 0, each step adding the nearest point not yet in the tree, the first such in
     index order on a tie; the steps stably sorted by distance and labelled by union-find) runs

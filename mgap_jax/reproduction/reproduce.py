@@ -2,10 +2,12 @@
 
 ``mgap reproduce [all|ch4|ch7|ch8|ch9|ch10] --seeds N --out DIR [--quick]`` runs the cases of
 :data:`CASES` for the chapters asked, each as one batch of ``N`` seeds (the presets' learning runs,
-studies and pendulum runs through :mod:`mgap_jax.driver`, :mod:`mgap_jax.study` and
-:mod:`mgap_jax.dynamic`; the Ch. IV illustrations through :mod:`mgap_jax.approximation`), and
+studies and pendulum runs through :mod:`mgap_jax.runs.driver`, :mod:`mgap_jax.runs.study` and
+:mod:`mgap_jax.runs.dynamic`; the Ch. IV illustrations through :mod:`mgap_jax.core.approximation`),
+and
 writes a report that lines every figure of ``SPEC-RESULTS.md`` (:data:`SPEC_ROWS`) up against
-the dissertation's value (:data:`mgap_jax.reference.REFERENCES`, the one place its numbers are
+the dissertation's value (:data:`mgap_jax.reproduction.reference.REFERENCES`, the one place its
+numbers are
 kept): the median and range over the seeds and a verdict by the rules of :data:`RULES`, with the
 likely reason (:data:`REASONS`) where the cause of a difference is known.
 
@@ -49,9 +51,10 @@ from typing import Any
 
 import numpy as np
 
-from mgap_jax import reference, runtime, verdicts
-from mgap_jax.reference import SPEC_ROWS, SpecRow  # noqa: F401  (the rows, kept in reference)
-from mgap_jax.results import dumps_json
+from mgap_jax import runtime
+from mgap_jax.reproduction import reference, verdicts
+from mgap_jax.reproduction.reference import SPEC_ROWS, SpecRow  # noqa: F401  (the rows, kept in reference)
+from mgap_jax.runs.results import dumps_json
 
 CHAPTERS = ("ch4", "ch7", "ch8", "ch9", "ch10")
 CHAPTER_TITLES = {
@@ -708,7 +711,7 @@ def case_config(case: Case, seeds: int, quick: bool = False):
     (the annealing lengths and Q snapshots cut to fit), 200 PC rollouts, 200 final rollouts and
     a GA with the second gene capped at :data:`QUICK_MAX_GENE`, at most
     :data:`QUICK_MAX_BASIS` basis functions and at most 30 generations (stall 10)."""
-    from mgap_jax import presets
+    from mgap_jax.runs import presets
 
     config = presets.load(case.preset)
     changes: dict[str, dict[str, Any]] = {"run": {"seeds": seeds}}
@@ -750,7 +753,8 @@ def _run_fit(case: Case, seeds: Sequence[int], directory: Path, figures: bool) -
     """The GA on the case's data set once per seed (the seed draws the noise and the GA's
     random numbers), in float64 as ``mgap fit``; writes ``fit.json``, ``report.md`` and the
     median run's figure (Fig. 7-12)."""
-    from mgap_jax import approximation, float64
+    from mgap_jax import float64
+    from mgap_jax.core import approximation
 
     images = []
     with float64():
@@ -886,7 +890,7 @@ def run_case(case: Case, seeds: int, quick: bool, directory: Path, *, figures: b
         kind = "fit"
         summary = _run_fit(case, list(range(seeds)), directory, figures)
     else:
-        from mgap_jax import driver, dynamic, results, study
+        from mgap_jax.runs import driver, dynamic, results, study
 
         config = case_config(case, seeds, quick)
         extra["settings"] = _settings(config)
@@ -920,7 +924,7 @@ def run_case(case: Case, seeds: int, quick: bool, directory: Path, *, figures: b
 
 
 def _family(bits: str) -> str:
-    from mgap_jax import basis
+    from mgap_jax.core import basis
 
     return basis.FAMILY_NAMES[int(bits[:3], 2)]
 
@@ -993,7 +997,7 @@ def _run_figures(summary: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[s
 
 def _centres(genomes, ndim: int) -> list[int]:
     """The centre counts of the RBF genomes among ``genomes`` (bit strings)."""
-    from mgap_jax import basis
+    from mgap_jax.core import basis
 
     out = []
     for bits in genomes if isinstance(genomes, list | tuple) else [genomes]:
@@ -1087,7 +1091,7 @@ def measure(record: Mapping[str, Any]) -> dict[str, list]:
 
 
 def dissertation_value(case: Case, check: Check) -> Any:
-    """The dissertation's value of ``check`` from :data:`mgap_jax.reference.REFERENCES`
+    """The dissertation's value of ``check`` from :data:`mgap_jax.reproduction.reference.REFERENCES`
     (``None`` for a qualitative check).
 
     Raises:
@@ -1117,7 +1121,7 @@ def _flat(values: Sequence[Any]) -> list[Any]:
 
 def judge(rule: str, value: Any, values: Sequence[Any], param: float | None = None) -> str:
     """The verdict (``within``, ``better`` or ``different``) of measured ``values`` (one per seed)
-    against the dissertation's ``value`` by ``rule`` (:mod:`mgap_jax.verdicts`)."""
+    against the dissertation's ``value`` by ``rule`` (:mod:`mgap_jax.reproduction.verdicts`)."""
     return verdicts.judge(rule, value, values, param)
 
 
@@ -1338,7 +1342,8 @@ def reason_text(keys: str | None, facts: Mapping[str, str]) -> str:
 
 def case_rows(case: Case, record: Mapping[str, Any] | None) -> list[dict[str, Any]]:
     """The report's rows of one case: per check the figure, the dissertation's value, our median
-    and range, the verdict by its rule (:mod:`mgap_jax.verdicts`) with the measured fact it rests
+    and range, the verdict by its rule (:mod:`mgap_jax.reproduction.verdicts`) with the measured
+    fact it rests
     on, and the likely reason, filled in with figures measured in the case; then the figures
     recorded for every case. A better figure where the problems are not comparable
     (:func:`comparability`) is judged ``not comparable``, with the measured reason."""
@@ -1574,8 +1579,8 @@ def markdown(data: Mapping[str, Any]) -> str:
 
 def _write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically, with the umask's mode
-    (:func:`mgap_jax.results.write_file_atomically`)."""
-    from mgap_jax import results
+    (:func:`mgap_jax.runs.results.write_file_atomically`)."""
+    from mgap_jax.runs import results
 
     results.write_file_atomically(path, text)
 
@@ -1684,7 +1689,7 @@ def reproduce(chapters: Sequence[str], seeds: int, out: str | Path, *, quick: bo
                 shutil.rmtree(target)
             if progress is not None:
                 progress.case(case.name)
-            from mgap_jax import results
+            from mgap_jax.runs import results
 
             results.remove_stale(out / "cases", case.name)  # a killed run's staging
             staging = Path(tempfile.mkdtemp(prefix=results.staging_prefix(case.name),
@@ -1719,7 +1724,7 @@ def reproduce(chapters: Sequence[str], seeds: int, out: str | Path, *, quick: bo
 
 class ProgressBar:
     """One tqdm bar over the whole reproduction (stderr): cases done of all, the current case,
-    its level and the episodes learned in it. Implements :class:`mgap_jax.driver.Progress`."""
+    its level and the episodes learned in it. Implements :class:`mgap_jax.runs.driver.Progress`."""
 
     def __init__(self, quiet: bool = False):
         self.quiet = quiet
@@ -1823,7 +1828,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``mgap reproduce ...`` on its own (``python -m mgap_jax.reproduce ARGS``), with the
+    """``mgap reproduce ...`` on its own (``python -m mgap_jax.reproduction.reproduce ARGS``), with
+    the
     command's one-line errors."""
     from mgap_jax.config import ConfigError
 

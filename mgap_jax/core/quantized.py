@@ -1,6 +1,6 @@
 """Quantized multi-level Q-learning for dynamic systems (Lampton 2009, Ch. VII.B-C; SPEC 2, 3).
 
-The grid learner of :mod:`mgap_jax.qlearning` moves between the vertices of box regions. A
+The grid learner of :mod:`mgap_jax.core.qlearning` moves between the vertices of box regions. A
 dynamic system is *quantized* instead: it is simulated in continuous time, and every decision
 interval the state is noted and the Q-learning update is applied at the **nearest vertex** of the
 level's grid ("quantized rather than discretized", Ch. VII.B). A problem
@@ -77,8 +77,8 @@ import numpy as np
 import optax
 from scipy.optimize import linprog
 
-from mgap_jax.grids import Grid
-from mgap_jax.qlearning import uniform_index
+from mgap_jax.core.grids import Grid
+from mgap_jax.core.qlearning import uniform_index
 
 # Relative slack when snapping a level's extent onto multiples of its spacing (extents come from
 # decimal config values, 2.93 = 58.6 / 20).

@@ -132,7 +132,7 @@ def most_common(chosen: Sequence[Any]) -> tuple[Any, int, bool]:
 
 
 def family_of(bits: str) -> str:
-    from mgap_jax import basis
+    from mgap_jax.core import basis
 
     return basis.FAMILY_NAMES[int(bits[:3], 2)]
 

@@ -5,7 +5,8 @@ One environment step is the one-step Q-learning update of Lampton (2009), Eq. 2.
     Q(s, a) += alpha * (r + gamma * max_a' Q(s', a') - Q(s, a)),
 
 with no bootstrap from a goal vertex (the episode ends there). An action moves to an adjacent
-vertex (``2N`` actions, see :mod:`mgap_jax.grids`); a move past the region's edge is refused: the
+vertex (``2N`` actions, see :mod:`mgap_jax.core.grids`); a move past the region's edge is refused:
+the
 agent stays, receives the boundary reward and the episode goes on (SPEC 1). Exploration is
 epsilon-greedy with ``epsilon`` the probability of a *random* action (the dissertation's epsilon,
 Eq. 2.17, is the probability of acting greedily: ``epsilon_here = 1 - epsilon_dissertation``).

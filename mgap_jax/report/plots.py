@@ -1,6 +1,6 @@
 """Figures of a run (Lampton 2009, SPEC 5 and 6.4), written as PNG files into a run directory.
 
-:func:`draw_all` writes every figure that applies to a :class:`~mgap_jax.results.Result`:
+:func:`draw_all` writes every figure that applies to a :class:`~mgap_jax.runs.results.Result`:
 
 - ``success.png``: Monte-Carlo success against cumulative episodes, the levels one after another
   with their boundaries dashed (Fig. 64, 68); one curve per region; with several runs the median
@@ -37,7 +37,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import MaxNLocator
 
-from mgap_jax.grids import Grid
+from mgap_jax.core.grids import Grid
 
 DPI = 120
 
@@ -552,7 +552,7 @@ def draw_updraft_field(result, path: str | Path, problem=None, resolution: int =
     ``problem`` is the thermal problem; by default it is rebuilt from ``result.config``.
     """
     if problem is None:
-        from mgap_jax import driver
+        from mgap_jax.runs import driver
 
         problem = driver.build_problem(result.config)
     ndim = _ndim(result)
@@ -607,8 +607,8 @@ def draw_updraft_field(result, path: str | Path, problem=None, resolution: int =
 def greedy_episode(result, problem=None, run: int = 0):
     """A greedy episode of the final controller from the level-1 start farthest from the goal
     (in the primary metric): ``(problem, points (T + 1, N), coefficients along it, success)``."""
-    from mgap_jax import controller as controller_module
-    from mgap_jax import driver
+    from mgap_jax.core import controller as controller_module
+    from mgap_jax.runs import driver
 
     if problem is None:
         problem = driver.build_problem(result.config)

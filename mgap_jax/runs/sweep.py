@@ -3,9 +3,9 @@ as the values allow.
 
 A grid maps configuration keys (``learning.alpha``, or the short ``alpha``) to lists of values.
 Every grid point is run for every seed. Values of the keys in
-:data:`mgap_jax.driver.BATCHED_LEARNING` (learning rate, discount, exploration, rewards) do not
+:data:`mgap_jax.runs.driver.BATCHED_LEARNING` (learning rate, discount, exploration, rewards) do not
 change what is compiled: all points that differ only in them are one *group*, learned as one
-batch of runs by :func:`mgap_jax.driver.run`. Any other key (spacing, ``gf``, levels, budget,
+batch of runs by :func:`mgap_jax.runs.driver.run`. Any other key (spacing, ``gf``, levels, budget,
 goal, PC thresholds) starts a new group. A run of a sweep equals the single run of its
 configuration and seed. The seeds are ``--seeds`` from ``run.seed`` on, the same for every
 point: ``run.seed`` and ``run.seeds`` are refused as grid keys.
@@ -41,9 +41,10 @@ from typing import Any
 import numpy as np
 
 from mgap_jax import config as config_module
-from mgap_jax import driver, limits, results
+from mgap_jax.runs import driver, results
+from mgap_jax.core import limits
 from mgap_jax.config import SEED_MAX, Config, ConfigError
-from mgap_jax.limits import INT32_MAX
+from mgap_jax.core.limits import INT32_MAX
 
 MAX_RUNS = 10_000
 _SECTIONS = ("learning", "aag", "pc", "ga", "budget", "run", "problem")
@@ -169,7 +170,7 @@ def _spec(config: Config, grid, seeds) -> dict[str, Any]:
 
 def _write_json(path: Path, data: Any) -> None:
     """Atomically, with the umask's mode; a killed writer's temporary file of ``path`` is
-    removed first (:func:`mgap_jax.results.write_file_atomically`)."""
+    removed first (:func:`mgap_jax.runs.results.write_file_atomically`)."""
     results.write_file_atomically(path, results.dumps_json(data))
 
 
@@ -439,7 +440,7 @@ def _label(point: Mapping[str, Any], keys) -> str:
 
 
 def draw_all(result: SweepResult, directory: str | Path) -> list[str]:
-    from mgap_jax.plots import _new_figure, _save
+    from mgap_jax.report.plots import _new_figure, _save
 
     directory = Path(directory)
     keys = list(result.grid)

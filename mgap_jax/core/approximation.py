@@ -1,7 +1,8 @@
 """Function approximation chosen by the GA (Lampton 2009, Ch. IV), for any data set.
 
 :func:`fit` computes the fitness of every genome of Table II on the data in one compiled call
-(:func:`mgap_jax.basis.fitness_table`), runs the GA of :mod:`mgap_jax.genetic` on that table,
+(:func:`mgap_jax.core.basis.fitness_table`), runs the GA of :mod:`mgap_jax.core.genetic` on that
+table,
 and fits the winning genome. By default the fitness is the leave-one-out (PRESS) error, so a
 fit is judged on points it was not fitted to and an interpolant cannot win by being exact on
 its data, and the smallest genome within 5 % of the best wins (``parsimony``, Ch. XII items
@@ -20,7 +21,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from mgap_jax import basis, genetic
+from mgap_jax.core import basis, genetic
 
 DEFAULT_PARSIMONY = 0.05
 
@@ -30,12 +31,12 @@ class Approximation:
     """The GA's chosen approximation of one data set.
 
     Attributes:
-      fit: the fitted basis (:class:`mgap_jax.basis.Fit`), with ``predict``.
+      fit: the fitted basis (:class:`mgap_jax.core.basis.Fit`), with ``predict``.
       genome: the bit string (``"0000010"``: polynomial of degree 2).
       family: the basis family in words.
       size: the second gene ``b`` (degree, order, or knots/centres per axis minus 2).
       fitness: the chosen genome's fitness (``fitness_kind``) before the parsimony tie-break.
-      parameters: the numbers the approximation stores (:func:`mgap_jax.basis.n_parameters`).
+      parameters: the numbers the approximation stores (:func:`mgap_jax.core.basis.n_parameters`).
       generations: generations the GA ran after the initial population.
       best_history, mean_history, distance_history: per generation (index 0: the initial
         population), of the table the GA minimised.

@@ -20,13 +20,13 @@ keeps them, as the dissertation's "all vertices" does: carried over from the coa
 shape the approximation's peak around the goal, and on ``thermal-2d-mgap`` leaving them out
 made level 3 miss its success criterion on 4 seeds out of 4 (with ``data = "all"`` and Eq. 4.8).
 
-What the GA minimises is ``ga.fitness`` (:func:`mgap_jax.basis.fitness_tables`): the
+What the GA minimises is ``ga.fitness`` (:func:`mgap_jax.core.basis.fitness_tables`): the
 leave-one-out error of every action table (``"press"``), Eq. 4.8 (``"mse"``), or the greedy
 actions the fits keep (``"policy"``: one genome for all action tables of a run's region, the
 fraction of its learnable vertices whose greedy action differs from the table's, fitted and
 left out). Except with ``"mse"``, a genome that would store as many numbers per action as its
 data has points is no approximation and is never chosen. The points are the same at every
-pause of a level, so each group's factorisations are kept (:class:`mgap_jax.basis.FitnessPlan`)
+pause of a level, so each group's factorisations are kept (:class:`mgap_jax.core.basis.FitnessPlan`)
 and every pause's fitness tables are one product per genome; all GAs of the pause run side by
 side in one call, and each distinct genome a run chose is fitted to that run's tables in one
 more. The fitness tables and the fits are computed run by run, from each run's own rows, so
@@ -37,7 +37,7 @@ With ``ga.fallback = "tables"`` the driver also scores each region's table polic
 pause (:meth:`GAPolicy.keep_tables`); a region whose approximated policy succeeds less often by
 more than ``ga.fallback_tolerance`` keeps its table. When a level ends, each run keeps the
 approximations of its last active pause: the bit strings, the stored numbers (the fits' numbers,
-:func:`mgap_jax.basis.n_parameters`, plus one per state-action pair of every kept table), the
+:func:`mgap_jax.core.basis.n_parameters`, plus one per state-action pair of every kept table), the
 greedy agreement, and the values at every vertex of the level's regions that the final
 controller uses there (SPEC 4, last bullets of Ch. VIII.4.c).
 """
@@ -51,9 +51,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax import basis, genetic
 from mgap_jax.config import Config, ConfigError
-from mgap_jax.grids import Grid
+from mgap_jax.core import basis, genetic
+from mgap_jax.core.grids import Grid
 
 
 @dataclass
@@ -112,7 +112,7 @@ class _Group:
 
 @dataclass
 class GAPolicy:
-    """A :class:`mgap_jax.driver.PolicySource` that approximates the tables with the GA."""
+    """A :class:`mgap_jax.runs.driver.PolicySource` that approximates the tables with the GA."""
 
     config: Config
     seeds: Sequence[int]

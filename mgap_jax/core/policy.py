@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax.qlearning import RegionTables, uniform_index
+from mgap_jax.core.qlearning import RegionTables, uniform_index
 
 # Bits of the step limit handled by the doubling: limits up to 2**24 steps.
 _LIMIT_BITS = 24

@@ -1,0 +1,1 @@
+"""Reports: figures and Markdown drawn from results their callers pass."""
