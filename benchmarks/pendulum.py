@@ -10,8 +10,9 @@ of Table XII, outer region ``|theta| <= 12`` deg), Table VIII's ``alpha = 0.01``
 0 over the first 80 % of the episodes (the package's schedule, shortened with the budget). A
 "step" is one decision: an RK4 integration over 0.05 s plus the Q-learning update.
 
-* ``batch``: 64 seeds in one compiled call of :func:`mgap_jax.core.quantized.learn_level`,
-  compilation excluded (warmed up once), the median over repetitions of steps / seconds;
+* ``batch``: 64 seeds in one compiled call of
+  :func:`mgap_jax.core.quantized.learn_quantized_level`, compilation excluded (warmed up once),
+  the median over repetitions of steps / seconds;
 * ``baseline``: the same learning written as a sequential NumPy/Python loop (Python floats for
   the physics, a NumPy array for Q, random numbers drawn in blocks with NumPy), one seed, one step
   at a time, timed for a few seconds. Before timing, it is checked against
@@ -34,10 +35,10 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mgap_jax.envs import pendulum
 
 from mgap_jax import float64
 from mgap_jax.core import quantized
+from mgap_jax.envs import pendulum
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from qlearning_throughput import machine, write_atomically  # noqa: E402
@@ -47,8 +48,8 @@ BATCH = 64
 LEVEL = 0
 
 
-def settings_for(episodes: int) -> quantized.LearningSettings:
-    return quantized.LearningSettings(episodes=episodes, epsilon_episodes=int(0.8 * episodes))
+def settings_for(episodes: int) -> quantized.QuantizedSettings:
+    return quantized.QuantizedSettings(episodes=episodes, epsilon_episodes=int(0.8 * episodes))
 
 
 # --------------------------------------------------------------------------- compiled learner
@@ -56,11 +57,11 @@ def settings_for(episodes: int) -> quantized.LearningSettings:
 
 def time_batch(problem, settings, batch, repetitions):
     keys = quantized.run_keys(range(batch))
-    quantized.learn_level(problem, LEVEL, keys, settings)  # compiles
+    quantized.learn_quantized_level(problem, LEVEL, keys, settings)  # compiles
     seconds, steps = [], []
     for _ in range(repetitions):
         start = time.perf_counter()
-        out = quantized.learn_level(problem, LEVEL, keys, settings)
+        out = quantized.learn_quantized_level(problem, LEVEL, keys, settings)
         seconds.append(time.perf_counter() - start)
         steps.append(int(out.steps.astype(np.int64).sum()))
     return dict(
@@ -74,7 +75,8 @@ def time_batch(problem, settings, batch, repetitions):
 class Baseline:
     """Level 1 of the pendulum, sequential, in Python floats and a NumPy Q table."""
 
-    def __init__(self, config: pendulum.PendulumConfig, settings: quantized.LearningSettings, grid):
+    def __init__(self, config: pendulum.PendulumConfig, settings: quantized.QuantizedSettings,
+                 grid):
         self.c = config
         self.s = settings
         self.forces = config.actions[LEVEL]
@@ -163,19 +165,19 @@ def check_baseline(config, settings, n_steps):
         problem = pendulum.problem(config)
         rng = np.random.default_rng(7)
         uniforms, starts = rng.random(n_steps), rng.random((n_steps, 2))
-        learner = quantized.init_learner(problem, LEVEL, settings.episodes)
+        learner = quantized.init_state(problem, LEVEL, settings.episodes)
         out = quantized.run_steps(
             problem,
             LEVEL,
             settings,
-            quantized.hyper(settings),
+            settings.hyper(),
             learner,
             jnp.asarray(uniforms),
             jnp.asarray(starts),
         )
         baseline = Baseline(config, settings, problem.grids[LEVEL])
         baseline.run(uniforms, starts)
-        lengths = np.asarray(out.lengths)[: int(out.episode)].tolist()
+        lengths = np.asarray(out.lengths)[: int(out.episodes)].tolist()
         return dict(
             steps=n_steps,
             episodes=len(baseline.lengths),

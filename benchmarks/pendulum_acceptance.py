@@ -6,7 +6,7 @@ Usage: ``python benchmarks/pendulum_acceptance.py [--seeds 8] [--episodes 5000] 
 Both cases of Ch. VII.C learn for a batch of seeds in one compiled call per level, with Table
 VIII's ``alpha = 0.01``, ``gamma = 0.7``, ``dt = 0.05`` s and 50 s episodes, ``episodes`` per level
 and the package's exploration schedule (epsilon from 1 to 0 over the first 80 % of a level's
-episodes, :class:`mgap_jax.core.quantized.LearningSettings`):
+episodes, :class:`mgap_jax.core.quantized.QuantizedSettings`):
 
 * Case 1, ``pendulum-q``: Q-learning on one level, +-15 N, 1 deg x 1 deg/s, goal
   ``|theta| <= 2`` deg;
@@ -29,9 +29,9 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from mgap_jax.envs import pendulum
 
 from mgap_jax.core import quantized
+from mgap_jax.envs import pendulum
 from mgap_jax.report import plots_dynamic
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -134,7 +134,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--output", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     episodes = 1000 if args.quick else args.episodes
-    settings = quantized.LearningSettings(
+    settings = quantized.QuantizedSettings(
         episodes=episodes, epsilon_episodes=int(round(0.8 * episodes))
     )
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))

@@ -26,7 +26,7 @@ single run's repetitions, then a share of the baseline's seconds), so that a cha
 shared machine's load reaches both sides of the ratio; ``ratio_per_round`` pairs each round's
 median single-run rate with the baseline's rate in the same round.
 
-Steps are counted with the ``steps`` field of ``LearnState`` (steps a block runs after an item
+Steps are counted with the ``steps`` field of ``GridState`` (steps a block runs after an item
 has met its target are executed but not counted). Two further single-run configurations are
 timed briefly under ``variants``: an annealed epsilon schedule and the thermal reward.
 """
@@ -56,6 +56,7 @@ import numpy as np  # noqa: E402
 
 from mgap_jax.core import qlearning as ql  # noqa: E402
 from mgap_jax.core.grids import Grid  # noqa: E402
+from mgap_jax.core.learning import make_hyper  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "qlearning.json"
 
@@ -103,17 +104,13 @@ def region_tables(problem) -> ql.RegionTables:
     return tables
 
 
-def learn_params(problem, epsilon_start=1.0, epsilon_end=1.0) -> ql.LearnParams:
-    return ql.LearnParams(
-        alpha=jnp.float32(ALPHA),
+def learn_params(problem, epsilon_start=1.0, epsilon_end=1.0) -> ql.GridParams:
+    return ql.GridParams(
+        hyper=make_hyper(ALPHA, GAMMA, epsilon_start, epsilon_end, dtype=jnp.float32),
         goal_value=jnp.float32(1.0),
         boundary_reward=jnp.float32(BOUNDARY_REWARD),
         goal_reward=jnp.float32(1.0),
         sink_scale=jnp.float32(1.0),
-        epsilon_start=jnp.float32(epsilon_start),
-        epsilon_end=jnp.float32(epsilon_end),
-        gamma_start=jnp.float32(GAMMA),
-        gamma_end=jnp.float32(GAMMA),
         max_steps=jnp.int32(problem["max_steps"]),
     )
 
@@ -171,7 +168,7 @@ def time_run_steps(spec, problem, params, n_steps, repetitions):
     tables = region_tables(problem)
     key = jax.random.key(1)
     uniforms = ql.chunk_uniforms(key, 0, n_steps)
-    start_uniforms = ql.block_uniforms(key, n_steps)
+    start_uniforms = ql.start_uniforms(key, n_steps)
     state = ql.init_state(problem["grid"].size, 4)
     never = jnp.int32(2**30)
     jax.block_until_ready(run(spec, tables, params, state, uniforms, start_uniforms, never))
@@ -236,8 +233,8 @@ def check_baseline(problem, n_steps):
     """The baseline against run_steps on the same random numbers."""
     key = jax.random.key(2)
     uniforms = ql.chunk_uniforms(key, 0, n_steps)
-    start_uniforms = ql.block_uniforms(key, n_steps)
-    spec = ql.LearnSpec(reward="gradient")
+    start_uniforms = ql.start_uniforms(key, n_steps)
+    spec = ql.GridSpec(reward="gradient")
     v = problem["grid"].size
     out = jax.jit(ql.run_steps, static_argnums=0)(
         spec, region_tables(problem), learn_params(problem), ql.init_state(v, 4), uniforms,
@@ -343,7 +340,7 @@ def main(argv=None) -> dict:
           file=sys.stderr)
 
     params = learn_params(problem)
-    spec = ql.LearnSpec(reward="gradient", block_episodes=episodes)
+    spec = ql.GridSpec(reward="gradient", block_episodes=episodes)
     check = check_baseline(problem, check_steps)
     # The single run and the baseline are timed in alternating rounds, so that the shared
     # machine's changing load reaches both sides of the ratio alike (ratio_per_round).
@@ -362,12 +359,12 @@ def main(argv=None) -> dict:
     # Variants, single run through run_steps on a fixed number of steps: constant epsilon
     # (control), epsilon annealed from 1 to 0.1 over 50 episodes, and the thermal reward.
     variant_reps = 3
-    constant = time_run_steps(ql.LearnSpec(reward="gradient"), problem, params, variant_steps,
+    constant = time_run_steps(ql.GridSpec(reward="gradient"), problem, params, variant_steps,
                               variant_reps)
-    annealed = time_run_steps(ql.LearnSpec(reward="gradient", epsilon_episodes=50), problem,
+    annealed = time_run_steps(ql.GridSpec(reward="gradient", epsilon_episodes=50), problem,
                               learn_params(problem, epsilon_end=0.1), variant_steps,
                               variant_reps)
-    thermal = time_run_steps(ql.LearnSpec(reward="thermal"), problem, params, thermal_steps,
+    thermal = time_run_steps(ql.GridSpec(reward="thermal"), problem, params, thermal_steps,
                              variant_reps)
 
     single_rate, batch_rate = rate(single), rate(batch)

@@ -1,6 +1,7 @@
 """Environments of mgap-jax: the physics models and the learning problems built on them.
 
-Installed as ``mgap_jax.envs`` so that a user's own ``envs`` package cannot collide with it.
+Installed as ``mgap_jax.envs`` (``mgap_jax/envs`` links to the top-level ``envs/``) so that a
+user's own ``envs`` package cannot collide with it, and importable under that name only.
 ``PROBLEMS`` maps a problem name (the ``[problem] name`` of a configuration) to the function that
 builds it from its configuration table.
 """
@@ -8,7 +9,11 @@ builds it from its configuration table.
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from . import airfoil, pendulum, thermal, wing
+if __name__ != "mgap_jax.envs":  # e.g. `import envs` from the repository's root directory
+    raise ImportError("the environments are the package mgap_jax.envs (envs/ is its source): "
+                      "import mgap_jax.envs, not envs, so that each module exists once")
+
+from . import airfoil, pendulum, thermal, wing  # noqa: E402
 
 PROBLEMS: dict[str, Callable[[Mapping[str, Any]], Any]] = {
     "airfoil": airfoil.build,

@@ -87,6 +87,8 @@ __all__ = [
     "coordinates",
     "cosine_stations",
     "designation",
+    "first_offender",
+    "host_array",
     "surfaces",
     "thickness_distribution",
     "validate",
@@ -230,19 +232,24 @@ def coordinates(thickness: ArrayLike, camber: ArrayLike, location: ArrayLike,
 # --------------------------------------------------------------------------- host-side checks
 
 
-def _host_array(name: str, value: ArrayLike) -> np.ndarray:
+def host_array(name: str, value: ArrayLike) -> np.ndarray:
+    """``value`` as a float64 NumPy array, for the host-side checks (:func:`validate`,
+    :func:`wingmesh.validate`); a ``ValueError`` naming ``name`` for values that are not real
+    numbers or not finite."""
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name}: expected real numbers, got {value!r}") from None
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected finite values, got {_first(arr, ~np.isfinite(arr))}")
+        raise ValueError(f"{name}: expected finite values, "
+                         f"got {first_offender(arr, ~np.isfinite(arr))}")
     return arr
 
 
-def _first(arr: np.ndarray, bad: np.ndarray) -> str:
-    """The first offending value, with the count of the others (``bad`` may be the broadcast
-    shape of several inputs)."""
+def first_offender(arr: np.ndarray, bad: np.ndarray) -> str:
+    """The first offending value of ``arr`` where the mask ``bad`` is set, as text for a
+    ``ValueError``, with the count of the others (``bad`` may have the broadcast shape of
+    several inputs)."""
     values = np.broadcast_to(arr, np.shape(bad))[np.asarray(bad)]
     text = f"{float(values.flat[0]):g}" if values.size else "?"
     return text if values.size <= 1 else f"{text} (and {values.size - 1} more)"
@@ -259,9 +266,9 @@ def validate(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike 
     call it outside ``jit``. These are the limits of the geometry, not the learning problem's
     state limits (:func:`check_limits`).
     """
-    t = _host_array("thickness", thickness)
-    m = _host_array("camber", camber)
-    p = _host_array("location", location)
+    t = host_array("thickness", thickness)
+    m = host_array("camber", camber)
+    p = host_array("location", location)
     try:
         t, m, p = np.broadcast_arrays(t, m, p)
     except ValueError:
@@ -271,19 +278,19 @@ def validate(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike 
     bad = ~((t > 0.0) & (t <= MAX_THICKNESS))
     if bad.any():
         raise ValueError(f"thickness: expected 0 < thickness <= {MAX_THICKNESS:g} (% chord), "
-                         f"got {_first(t, bad)}")
+                         f"got {first_offender(t, bad)}")
     bad = m < 0.0
     if bad.any():
         raise ValueError(f"camber: expected camber >= 0 (% chord; a negative camber is the "
-                         f"mirrored section at -alpha), got {_first(m, bad)}")
+                         f"mirrored section at -alpha), got {first_offender(m, bad)}")
     bad = m > MAX_CAMBER
     if bad.any():
         raise ValueError(f"camber: expected camber <= {MAX_CAMBER:g} (% chord), "
-                         f"got {_first(m, bad)}")
+                         f"got {first_offender(m, bad)}")
     bad = (m > 0.0) & ~((p > 0.0) & (p < 1.0))
     if bad.any():
         raise ValueError("location: expected 0 < location < 1 (fraction of chord) for a "
-                         f"cambered section, got {_first(p, bad)}")
+                         f"cambered section, got {first_offender(p, bad)}")
     if n_panels is not None:
         if isinstance(n_panels, bool) or not isinstance(n_panels, int | np.integer):
             raise ValueError(f"n_panels: expected an integer, got {n_panels!r}")
@@ -334,7 +341,7 @@ def check_limits(thickness: ArrayLike | None = None, camber: ArrayLike | None = 
         if bad.any():
             lo, hi = LIMITS[name]
             raise ValueError(f"{name}: outside the state limits {lo:g} to {hi:g} "
-                             f"{_LIMIT_UNITS[name]} (Table XV), got {_first(arr, bad)}")
+                             f"{_LIMIT_UNITS[name]} (Table XV), got {first_offender(arr, bad)}")
 
 
 def designation(thickness: float, camber: float, location: float) -> str:

@@ -107,16 +107,17 @@ Conventions
 * Dtypes follow the inputs: float32 by default, float64 when ``jax_enable_x64`` is on and an
   input is float64.
 * ``atan2`` of the influence coefficients is, in float32, a polynomial after reduction to
-  ``[0, 1]`` (``_atan2``; XLA's CPU ``atan2`` took most of the matrix build); float64 uses
-  ``jnp.arctan2``. Node-to-midpoint vectors are formed from node differences, so that no rounded
-  midpoint coordinate enters the short trailing-edge panels' geometry.
+  ``[0, 1]`` (:func:`linalg.atan2`; XLA's CPU ``atan2`` took most of the matrix build); float64
+  uses ``jnp.arctan2``. Node-to-midpoint vectors are formed from node differences, so that no
+  rounded midpoint coordinate enters the short trailing-edge panels' geometry.
 * float32 round-off: cl within about 1e-5 of float64 (a few 1e-6 typically); cp within a few
   1e-4 at the shortest panels (the differences of ``mu`` over the leading-edge panels).
-* The batch is processed in chunks of ``chunk`` airfoils: a Python loop calls one compiled core
-  per chunk (the last chunk is padded with copies of its first airfoil), so memory stays bounded
-  by the chunk (about ``chunk * n^2`` matrix entries) whatever the batch size and the compiled
-  core is reused for every batch of the same panel count. Batches smaller than ``chunk`` use the
-  next power of two (at least 8), which bounds the number of compilations.
+* The batch is processed in chunks of ``chunk`` airfoils by the executor of :mod:`batched`: a
+  Python loop calls one compiled core per chunk (the last chunk is padded with copies of its
+  first airfoil), so memory stays bounded by the chunk (about ``chunk * n^2`` matrix entries)
+  whatever the batch size and the compiled core is reused for every batch of the same panel
+  count. Batches smaller than ``chunk`` use the next power of two (at least 8), which bounds
+  the number of compilations.
 * Devices: the refinement's chunks are split over every local device (``devices`` of
   :func:`coefficients` and :func:`solve`), one chunk per device per call (``jax.shard_map``;
   the sharded program has no LAPACK custom call). A single CPU device runs the chunks one
@@ -126,12 +127,12 @@ Conventions
   for the learner; the package does not set it). The chunks, their padding and the results do
   not depend on the device count. The direct solves stay on the default device, one chunk at
   a time: two of jaxlib's batched LAPACK factorisations running at once can deadlock on XLA's
-  intra-op thread pool, and several CPU devices run programs asynchronously.
+  intra-op thread pool, and several CPU devices run programs asynchronously. Up to
+  :data:`batched.IN_FLIGHT` refinement calls are dispatched ahead of the one read back.
 """
 
 from __future__ import annotations
 
-import collections
 import math
 from functools import partial
 from typing import NamedTuple
@@ -139,11 +140,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh
-from jax.sharding import PartitionSpec as P
 from jax.typing import ArrayLike
 
-from . import naca
+from . import batched, linalg, naca
 
 __all__ = [
     "Coefficients",
@@ -154,11 +153,6 @@ __all__ = [
 ]
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
-_MIN_CHUNK = 8
-# calls dispatched ahead of the one read back (_run): a few keep the devices busy while the
-# host slices and reads; all of a large grid at once made it about a quarter slower (every
-# call's buffers live at once, and XLA's CPU runtime interleaves the programs)
-_IN_FLIGHT = 2
 # The refinement solver (_solve_refined_inverse): systems per shared inverse, most steps, the
 # relative error estimate at which a system counts as converged, and the bounds on the
 # contraction in that estimate.
@@ -211,7 +205,7 @@ def _influence(nodes: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     dxn, dzn = _to_midpoints(xn, x), _to_midpoints(zn, z)  # from node n
     dxt, dzt = 0.5 * (dx0 + dxn), 0.5 * (dz0 + dzn)  # from the trailing edge
     # semi-infinite wake doublet from the trailing edge along +x
-    aw = _atan2(dzt, -dxt, scale=-_INV_2PI, fused=True)
+    aw = linalg.atan2(dzt, -dxt, scale=-_INV_2PI, fused=True)
     # an open edge: the two halves of the gap carry the strengths of the panels next to them
     # (no influence when the edge is closed)
     gap_upper = _subtended(dxn, dzn, dxt, dzt)
@@ -273,47 +267,7 @@ def _subtended(x1: jax.Array, z1: jax.Array, x2: jax.Array, z2: jax.Array,
         cross = x1 * z2 - z1 * x2
     if diagonal is not None:
         cross = jnp.where(diagonal, jnp.asarray(-0.0, cross.dtype), cross)
-    return _atan2(cross, x1 * x2 + z1 * z2, scale=-_INV_2PI, fused=True)
-
-
-# atan(t) = t P(t^2) on [0, 1]: a weighted least-squares fit of our own (degree 9 in t^2); the
-# approximation error is below 1e-9, under float32 round-off (about 1e-7 for the evaluation).
-_ATAN_COEFFICIENTS = (
-    9.9999998056e-01, -3.3333180390e-01, 1.9996437036e-01, -1.4247224487e-01, 1.0878018007e-01,
-    -8.2137830370e-02, 5.5028442603e-02, -2.8491101110e-02, 9.5675092948e-03, -1.5093401410e-03,
-)
-
-
-def _atan2(y: jax.Array, x: jax.Array, scale: float = 1.0, fused: bool = False) -> jax.Array:
-    """``scale * atan2(y, x)`` for the influence coefficients.
-
-    float32: a polynomial after reduction to ``[0, 1]`` (about ten times faster than XLA's CPU
-    ``atan2``, which dominated the matrix build, and as accurate to float32 round-off), with
-    ``scale`` folded into its coefficients and the sign. Other dtypes: ``jnp.arctan2`` (the
-    polynomial's 1e-9 would show in float64).
-
-    ``fused``: written so that XLA:CPU fuses all of it with its inputs and its consumer into one
-    loop: the reduction divides through a reciprocal with one use (XLA keeps a divide with
-    several uses out of the fusion of its consumer, which then costs another pass over the
-    matrix). The reciprocal overflows where ``max(|x|, |y|)`` is subnormal (below 2^-126), so
-    this is for arguments that never are: the 2-D influence coefficients, products of
-    coordinate differences of at least ~1e-7 (or exact zeros). Else the plain divide.
-    """
-    if y.dtype != jnp.float32:
-        return scale * jnp.arctan2(y, x)
-    k = abs(scale)
-    ax, ay = jnp.abs(x), jnp.abs(y)
-    hi, lo = jnp.maximum(ax, ay), jnp.minimum(ax, ay)
-    hi = jnp.where(hi == 0.0, 1.0, hi)
-    t = lo * (1.0 / hi) if fused else lo / hi
-    s = t * t
-    p = k * _ATAN_COEFFICIENTS[-1]
-    for c in _ATAN_COEFFICIENTS[-2::-1]:
-        p = p * s + k * c
-    p = p * t
-    p = jnp.where(ay > ax, k * 0.5 * math.pi - p, p)
-    p = jnp.where(x < 0.0, k * math.pi - p, p)
-    return jnp.copysign(p, y if scale > 0 else -y)
+    return linalg.atan2(cross, x1 * x2 + z1 * z2, scale=-_INV_2PI, fused=True)
 
 
 def _solve_direct(a: jax.Array, rhs: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -343,10 +297,10 @@ def _solve_refined_inverse(a: jax.Array, rhs: jax.Array, group: int,
     caller solves them directly.
 
     ``M`` is formed explicitly, in XLA operations only: the inverse of each group's first
-    matrix comes from :func:`_inverse` (Gauss-Jordan with partial pivoting, no LAPACK call)
-    and is applied as a matrix product, so that the program
+    matrix comes from :func:`linalg.inverse` (Gauss-Jordan with partial pivoting, no LAPACK
+    call) and is applied as a matrix product, so that the program
     can run on several CPU devices at once (two of jaxlib's batched LAPACK calls at once can
-    deadlock, see :func:`_run`), and without OpenBLAS (with its default threads, the
+    deadlock, see :mod:`batched`), and without OpenBLAS (with its default threads, the
     triangular solves of a 160 x 256 right-hand side took about 16 ms here instead of 0.6 ms).
     Systems that do not settle within ``_REFINE_STEPS`` are reported, for
     the caller to solve directly. ``M``'s own round-off (about ``cond(a) eps``) only slows the
@@ -357,7 +311,7 @@ def _solve_refined_inverse(a: jax.Array, rhs: jax.Array, group: int,
     c, n = a.shape[0], a.shape[-1]
     if heads is None:
         heads = a.reshape(c // group, group, n, n)[:, 0]
-    inverse = jax.vmap(_inverse)(heads)  # (q, n, n)
+    inverse = jax.vmap(linalg.inverse)(heads)  # (q, n, n)
 
     def precondition(r):
         return jnp.einsum("qij,qgjk->qgik", inverse, r)
@@ -401,37 +355,6 @@ def _refine(a: jax.Array, rhs: jax.Array, group: int,
     inf = jnp.full(ga.shape[:2], jnp.inf, a.dtype)
     x, error, _, _ = jax.lax.while_loop(going, refine, (x0, inf, inf, jnp.int32(0)))
     return x.reshape(c, n, k), (error <= tol).reshape(c)
-
-
-def _inverse(a: jax.Array) -> jax.Array:
-    """Inverse of one ``(n, n)`` matrix: Gauss-Jordan elimination in place, partial pivoting.
-
-    ``n`` steps of a ``lax.fori_loop``, each a row exchange (the largest remaining entry of the
-    column as pivot), a scaled row and a rank-1 update of the whole matrix (``2 n^3`` flops in
-    all, like ``getrf`` + ``getri``), in XLA operations only: no LAPACK custom call. Step ``k``
-    replaces column ``k`` by the corresponding column of the inverse of the row-exchanged
-    matrix; the exchanges are undone on the columns at the end.
-    """
-    n = a.shape[-1]
-    idx = jnp.arange(n)
-    one = jnp.ones((), a.dtype)
-    zero = jnp.zeros((), a.dtype)
-
-    def step(k, state):
-        m, perm = state
-        p = jnp.argmax(jnp.where(idx >= k, jnp.abs(m[:, k]), -one))
-        m = m.at[k].set(m[p]).at[p].set(m[k])
-        perm = perm.at[k].set(perm[p]).at[p].set(perm[k])
-        row = m[k]
-        scaled = jnp.where(idx == k, one, row) / row[k]  # row k of the result
-        col = jnp.where(idx == k, zero, m[:, k])  # the multipliers of the other rows
-        m = (jnp.where((idx[:, None] == k) | (idx[None, :] == k), zero, m)
-             - col[:, None] * scaled[None, :]
-             + jnp.where(idx[:, None] == k, scaled[None, :], zero))
-        return m, perm
-
-    m, perm = jax.lax.fori_loop(0, n, step, (a, idx))
-    return m[:, jnp.argsort(perm)]
 
 
 def _coefficients(nodes: jax.Array, alpha: jax.Array, with_cp: bool,
@@ -540,146 +463,32 @@ def _plan(airfoil_shape: tuple[int, ...], alpha_shape: tuple[int, ...]) -> _Plan
 
 
 def _chunk_size(chunk: int, airfoils: int, angles: int, n_panels: int) -> int:
-    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
-        raise ValueError(f"chunk: expected a positive integer, got {chunk!r}")
-    if angles > n_panels:  # keep the per-angle arrays (chunk, angles, n) below the matrices
+    """Airfoils per compiled call (:func:`batched.chunk_size`), fewer when each has more angles
+    than panels, so that the per-angle arrays ``(chunk, angles, n)`` stay below the
+    matrices."""
+    batched.check_chunk(chunk)
+    if angles > n_panels:
         chunk = max(1, chunk * n_panels // angles)
-    if airfoils >= chunk:
-        return int(chunk)
-    return max(min(_MIN_CHUNK, int(chunk)), 1 << max(airfoils - 1, 0).bit_length())
-
-
-def _pad_rows(v: jax.Array) -> jax.Array:
-    """Pad the leading axis to the next power of two (at least 8) with copies of row 0."""
-    target = max(_MIN_CHUNK, 1 << max(v.shape[0] - 1, 0).bit_length())
-    return jnp.concatenate([v, jnp.repeat(v[:1], target - v.shape[0], axis=0)])
-
-
-_SHARDED: dict = {}
-
-
-def _split(core, group: int, devices) -> tuple | None:
-    """``(sharded core, device count)`` to run ``core`` on one chunk per device at once.
-
-    ``None`` (one chunk per call on the default device) for the direct solver (its LAPACK
-    calls stay on one device) or fewer than two ``devices`` (default: every local device of
-    the default backend). The sharded core (``jax.shard_map`` over a mesh of the devices, as
-    ``qlearning.learn_runs``) runs ``core``'s program on each device's chunk, compiled once per
-    core and device set."""
-    devices = tuple(jax.local_devices() if devices is None else devices)
-    if not group or len(devices) < 2:
-        return None
-    return _sharded(core, devices, 2), len(devices)
-
-
-def _sharded(core, devices: tuple, n_args: int):
-    """``core`` (a ``partial`` of a compiled core of ``n_args`` chunk arrays) under
-    ``jax.shard_map`` over a mesh of ``devices``, each device on its slice of the leading
-    axis; compiled once per core and device set (panel3d's cores too)."""
-    key = (core.func, tuple(sorted(core.keywords.items())), devices, n_args)
-    sharded = _SHARDED.get(key)
-    if sharded is None:
-        mesh = Mesh(np.array(devices), ("chunks",))
-        specs = P("chunks") if n_args == 1 else (P("chunks"),) * n_args
-        sharded = _SHARDED[key] = jax.jit(jax.shard_map(
-            core, mesh=mesh, in_specs=specs, out_specs=P("chunks"), check_vma=False))
-    return sharded
+    return batched.chunk_size(chunk, airfoils)
 
 
 def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_panels: int,
          with_cp: bool, direct_core=None, order: np.ndarray | None = None,
-         split: tuple | None = None) -> Coefficients:
-    """Call ``core(inputs[chunk], alpha[chunk])`` chunk by chunk and reassemble shape ``S``.
+         devices=None) -> Coefficients:
+    """Call ``core(inputs[chunk], alpha[chunk])`` chunk by chunk (:func:`batched.run`) and
+    reassemble shape ``S``.
 
     ``core`` returns the coefficients and which systems converged; those that did not are
-    recomputed with ``direct_core`` (``None``: a direct core, nothing to check). ``order``
-    permutes the airfoils for the solve and is undone afterwards. ``split`` (from
-    :func:`_split`) runs ``d`` chunks per call, one per device, the same chunks (padded the
-    same way) as one at a time, so that the result does not depend on the device count; the
-    last call is filled with copies of its last chunk. Up to ``_IN_FLIGHT`` refinement calls
-    are dispatched ahead of the one being read back, so that the host's slicing overlaps the
-    devices' work; direct (LAPACK) chunks run one at a time (see the note in the body).
-    Concrete inputs are sliced
-    and the results reassembled on the host (NumPy); traced ones go through ``lax.map``."""
-    total = inputs.shape[0]
-    host = not isinstance(inputs, jax.core.Tracer) and not isinstance(alpha, jax.core.Tracer)
-    if host:  # slice on the host: a device slice per chunk would compile one program per offset
-        inputs, alpha = np.asarray(inputs), np.asarray(alpha)
-    if order is not None:  # similar sections next to each other, for the refinement
-        inputs, alpha = inputs[order], alpha[order]
-    if total == 0 or plan.angles == 0:  # an empty batch
+    recomputed with ``direct_core`` (``None``: ``core`` is a direct core, with LAPACK calls,
+    nothing to check; its chunks run one at a time on the default device). A refinement core
+    (no LAPACK call) runs one chunk per device of ``devices``. ``order`` permutes the airfoils
+    for the solve and is undone afterwards."""
+    if inputs.shape[0] == 0 or plan.angles == 0:  # an empty batch
         empty = jnp.zeros(plan.shape, alpha.dtype)
         cp = jnp.zeros(plan.shape + (n_panels,), alpha.dtype) if with_cp else None
         return Coefficients(empty, empty, empty, empty, empty, cp)
-    xp = np if host else jnp
-    chunks = []
-    for start in range(0, total, size):
-        stop = min(start + size, total)
-        x, a = inputs[start:stop], alpha[start:stop]
-        pad = size - (stop - start)
-        if pad:  # copies of a real airfoil: a zero geometry would make a singular matrix
-            x = xp.concatenate([x, xp.repeat(x[:1], pad, axis=0)])
-            a = xp.concatenate([a, xp.repeat(a[:1], pad, axis=0)])
-        chunks.append((stop - start, x, a))
-    # LAPACK: jaxlib's batched CPU factorisation hands parts of the batch to XLA's intra-op
-    # thread pool and waits for them; two at once can hold every thread of the pool (two on a
-    # 2-core machine) and wait for each other forever (seen: two sgetrf calls, each blocked in
-    # ParallelBatchMap), and XLA's CPU runtime runs independent work at once (programs
-    # dispatched to several CPU devices, independent custom calls within one program). So
-    # the direct chunks run one after the other (traced: in a loop); the refinement's
-    # program has no LAPACK call, and its direct fallback below is read back before the next
-    # one is started.
-    pieces = []
-
-    def collect(some, out, converged):  # read a call's results back, in order
-        if host:
-            out, converged = jax.tree_util.tree_map(np.asarray, out), np.asarray(converged)
-        for i, (count, x, a) in enumerate(some):
-            rows = slice(i * size, i * size + count)
-            part = jax.tree_util.tree_map(lambda v, r=rows: v[r], out)
-            failed = np.zeros(0, int) if direct_core is None else np.flatnonzero(
-                ~np.asarray(converged[rows]))
-            if failed.size:  # systems the refinement did not settle: solve them directly
-                direct, _ = direct_core(_pad_rows(x[failed]), _pad_rows(a[failed]))
-                part = jax.tree_util.tree_map(
-                    lambda v, w, f=failed: _set_rows(v, f, w[:f.size]), part, direct)
-            pieces.append(part)
-
-    pending = collections.deque()  # calls dispatched and not yet read back
-
-    def launch(some, out, converged):
-        pending.append((some, out, converged))
-        if len(pending) > _IN_FLIGHT:
-            collect(*pending.popleft())
-
-    if split is not None and host and len(chunks) > 1:
-        sharded, d = split
-        for first in range(0, len(chunks), d):
-            some = chunks[first:first + d]
-            filled = some + [some[-1]] * (d - len(some))
-            launch(some, *sharded(np.concatenate([c[1] for c in filled]),
-                                  np.concatenate([c[2] for c in filled])))
-    elif host:
-        for chunk in chunks:
-            launch([chunk], *core(chunk[1], chunk[2]))
-            if direct_core is None:  # a direct core (LAPACK): one chunk at a time, see above
-                jax.block_until_ready(pending[-1][1:])
-    else:  # traced: one program for every chunk, lax.map runs them one after the other
-        outs, converged = jax.lax.map(
-            lambda xa: core(*xa), (jnp.stack([c[1] for c in chunks]),
-                                   jnp.stack([c[2] for c in chunks])))
-        for i, chunk in enumerate(chunks):
-            launch([chunk], jax.tree_util.tree_map(lambda v, i=i: v[i], outs), converged[i])
-    while pending:
-        collect(*pending.popleft())
-    if len(pieces) == 1:
-        joined = pieces[0]
-    else:
-        joined = jax.tree_util.tree_map(lambda *vs: xp.concatenate(vs), *pieces)
-    if order is not None:
-        undo = np.argsort(order)
-        joined = jax.tree_util.tree_map(lambda v: v[undo], joined)
-
+    joined = batched.run(core, (inputs, alpha), size, fallback=direct_core,
+                         concurrent=direct_core is not None, devices=devices, order=order)
     shape, perm = plan.shape, plan.perm
     inverse = tuple(int(i) for i in np.argsort(perm))
     permuted = tuple(shape[d] for d in perm)
@@ -690,15 +499,6 @@ def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_pa
         return jnp.asarray(v.transpose(inverse + tuple(range(len(shape), len(shape) + len(extra)))))
 
     return jax.tree_util.tree_map(back, joined)
-
-
-def _set_rows(v, rows: np.ndarray, values):
-    """``v`` with ``v[rows] = values``: a NumPy copy or a JAX update."""
-    if isinstance(v, np.ndarray):
-        v = v.copy()
-        v[rows] = np.asarray(values)
-        return v
-    return v.at[jnp.asarray(rows)].set(values)
 
 
 def _alpha_radians(alpha_deg: ArrayLike, plan: _Plan, dtype: jnp.dtype) -> jax.Array:
@@ -744,7 +544,8 @@ def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 128,
         ``"direct"`` (an LU per airfoil; the default here, where nothing is known about how
         alike the airfoils are, and traceable under ``jax.jit``) or ``"refine"`` (refinement
         around one inverse per group of consecutive airfoils, for batches of similar ones; see
-        :func:`coefficients`).
+        :func:`coefficients`; a traced call cannot hand a system the refinement did not settle
+        to the direct solve, :mod:`batched`, so ``"direct"`` is the choice under ``jax.jit``).
     devices : sequence of devices, optional
         Where the ``"refine"`` solver's chunks run, one chunk per device at a time (default:
         every local device; see :func:`coefficients`). The result does not depend on them.
@@ -767,7 +568,7 @@ def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 128,
     core = partial(_core_nodes, with_cp=with_cp, group=group)
     direct = partial(_core_nodes, with_cp=with_cp) if group else None
     return _run(core, flat, _alpha_radians(alpha_deg, plan, dtype), size, plan, n, with_cp,
-                direct, split=_split(core, group, devices))
+                direct, devices=devices)
 
 
 def _group(solver: str, size: int) -> int:
@@ -845,4 +646,4 @@ def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayL
         host = np.asarray(params)
         order = np.lexsort((host[:, 1], host[:, 2], host[:, 0]))  # thickness, location, camber
     return _run(core, params, _alpha_radians(alpha_deg, plan, dtype), size, plan, n_panels,
-                with_cp, direct, order, _split(core, group, devices))
+                with_cp, direct, order, devices)

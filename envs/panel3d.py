@@ -109,7 +109,7 @@ strip blocks, 10-20 matrix-vector products to a residual of 1e-6 (float32; 1e-12
 instead of an LU's ``2 N^3 / 3`` flops, in XLA operations only, so that chunks run on several
 CPU devices at once (:func:`_solve_gmres`); a system it does not settle is solved again
 directly. ``"direct"``: LU with partial pivoting per configuration (LAPACK ``getrf`` on the
-default device; LAPACK calls on two CPU devices at once deadlock, as :mod:`panel2d` found).
+default device; LAPACK calls on two CPU devices at once deadlock, as :mod:`batched` explains).
 
 Velocities and forces
 ---------------------
@@ -167,8 +167,8 @@ learning metric.
 Accuracy and dtypes
 -------------------
 float32 by default, float64 when an input is float64 and ``jax_enable_x64`` is on. ``atan2`` of
-the float32 influence coefficients is the polynomial of :mod:`panel2d`. float32 CL agrees with
-float64 (same inputs) to about 2e-4 on the level-1 grid (3e-5 before the chordwise
+the float32 influence coefficients is the polynomial of :func:`linalg.atan2`. float32 CL agrees
+with float64 (same inputs) to about 2e-4 on the level-1 grid (3e-5 before the chordwise
 reconstruction, whose moments add round-off); the systems' sensitive equations are the
 trailing-edge panels' (see the doublet above). The Trefftz ``e`` of rectangular wings is within
 a few per cent of lifting-line theory.
@@ -186,10 +186,12 @@ way out in 3-D: it carries the free stream's potential ``x cos(alpha)``, which c
 span wherever the trailing edge is swept, as strips of constant strength (10 strips put its CL
 up to 16 % above this one's).
 
-Batching: the batch is processed in chunks of ``chunk`` configurations (the last padded with
-copies of its first, sliced on the host, so that one compiled program serves every chunk); with
-several devices each call runs one chunk per device. Memory is about ``12 chunk N^2`` bytes
-(float32) at the peak, ``N`` the panel count.
+Batching (:mod:`batched`, the executor :mod:`panel2d` uses too): the batch is processed in
+chunks of ``chunk`` configurations (the last padded with copies of its first, sliced on the
+host, so that one compiled program serves every chunk); with several devices each GMRES call
+runs one chunk per device, up to :data:`batched.IN_FLIGHT` calls dispatched ahead of the one
+read back; the direct (LAPACK) chunks run one at a time on the default device. Memory is about
+``12 chunk N^2`` bytes (float32) per chunk running at once, ``N`` the panel count.
 """
 
 from __future__ import annotations
@@ -203,8 +205,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
-from . import wingmesh
-from .panel2d import _atan2, _inverse, _sharded
+from . import batched, linalg, wingmesh
 
 __all__ = [
     "SOLVERS",
@@ -222,12 +223,10 @@ _EDGES = np.array([(a, b, t) for t, tri in enumerate(_TRIANGLES)
                    for a, b in zip(tri, tri[1:] + tri[:1], strict=True)])
 # Collocation points per block of the influence computation (:func:`_pairs`).
 _ROW_BLOCK = 32
-# GMRES (:func:`_solve_gmres`): most steps, the residual it stops at (relative to the
-# right-hand side) and the factor on it that the true residual must meet to count as solved.
+# GMRES (:func:`_solve_gmres`): most steps, and the residual it stops at (relative to the
+# right-hand side; the true residual must meet linalg.GMRES_CHECK times it to count as solved).
 _GMRES_STEPS = 60
 _GMRES_TOL = {"float32": 1e-6, "float64": 1e-12}
-_GMRES_CHECK = 10.0
-_MIN_CHUNK = 8
 SOLVERS = ("gmres", "direct")
 
 
@@ -320,7 +319,7 @@ def _influence(point: tuple, panels: _Panels, with_source: bool, linear: tuple |
     num2 = _dot(r_vec[0], panels.v134)
     den1 = r[0] * r[1] * r[2] + d12 * r[2] + d13 * r[1] + d23 * r[0]
     den2 = r[0] * r[2] * r[3] + d13 * r[3] + d14 * r[2] + d34 * r[0]
-    omega = 2.0 * _atan2(num1 * den2 + num2 * den1, den1 * den2 - num1 * num2)
+    omega = 2.0 * linalg.atan2(num1 * den2 + num2 * den1, den1 * den2 - num1 * num2)
     doublet = _INV_4PI * omega
     if not with_source:
         return doublet, None
@@ -380,8 +379,8 @@ def _doublet_by_edges(r_vec: list, triangles: list) -> jax.Array:
         re_a, im_a = _edge_corner(xi, s, r[start], height[triangle])
         re_b, im_b = _edge_corner(xi + length[k], s, r[stop], height[triangle])
         # arg(b) - arg(a) = arg(b conj(a)); each in [-pi/2, pi/2], the difference in (-pi, pi)
-        return omega + sign[triangle] * _atan2(im_b * re_a - re_b * im_a,
-                                               re_b * re_a + im_b * im_a)
+        return omega + sign[triangle] * linalg.atan2(im_b * re_a - re_b * im_a,
+                                                     re_b * re_a + im_b * im_a)
 
     omega = jax.lax.fori_loop(0, len(_EDGES), edge, jnp.zeros_like(r[0]))
     return _INV_4PI * omega
@@ -446,7 +445,7 @@ def _wake_influence(to_inner: tuple, to_outer: tuple) -> jax.Array:
     a, b = unit(to_inner), unit(to_outer)  # normalised; the far vertex's is -x
     num = a[1] * b[2] - a[2] * b[1]  # the triple product a . ((-x) cross b)
     den = 1.0 + _dot(a, b) - a[0] - b[0]
-    return _INV_4PI * 2.0 * _atan2(num, den)
+    return _INV_4PI * 2.0 * linalg.atan2(num, den)
 
 
 def _mirrored(point: tuple) -> tuple:
@@ -672,15 +671,15 @@ def _pairs(centre: jax.Array, panels: _Panels, mirror: bool, weights: jax.Array 
 def _block_inverses(doublet: jax.Array, n_span: int, strip_size: int) -> tuple:
     """Inverses of the diagonal blocks of the doublet matrix: one per strip ``(C, n_span,
     2 n_chord, 2 n_chord)`` (the strip's own panels, its wake folded in) and one of the caps
-    ``(C, n_cap, n_cap)``; Gauss-Jordan in XLA operations (:func:`panel2d._inverse`)."""
+    ``(C, n_cap, n_cap)``; Gauss-Jordan in XLA operations (:func:`linalg.inverse`)."""
     c, n = doublet.shape[0], doublet.shape[-1]
     n_surface = n_span * strip_size
     strips = doublet[:, :n_surface, :n_surface].reshape(c, n_span, strip_size, n_span,
                                                         strip_size)
     index = np.arange(n_span)
     blocks = strips[:, index, :, index, :]  # (n_span, C, strip, strip)
-    inverse = jax.vmap(jax.vmap(_inverse))(blocks).transpose(1, 0, 2, 3)
-    cap = jax.vmap(_inverse)(doublet[:, n_surface:, n_surface:]) if n > n_surface else None
+    inverse = jax.vmap(jax.vmap(linalg.inverse))(blocks).transpose(1, 0, 2, 3)
+    cap = jax.vmap(linalg.inverse)(doublet[:, n_surface:, n_surface:]) if n > n_surface else None
     return inverse, cap
 
 
@@ -702,83 +701,17 @@ def _solve_gmres(doublet: jax.Array, rhs: jax.Array, n_span: int, strip_size: in
 
     The strip blocks hold the strong interactions (the two surfaces of a thin section facing
     each other, the trailing-edge panels with their wake); what is left, the coupling between
-    strips, is smooth, and GMRES (Arnoldi with classical Gram-Schmidt done twice, Givens
-    rotations) reaches a residual of :data:`_GMRES_TOL` of the right-hand side in 10-20 steps
-    (of a matrix-vector product each) where an LU costs ``2 N^3 / 3`` flops. XLA operations
-    only, no LAPACK call, so that chunks can run on several CPU devices at once. Steps stop
-    when every system of the chunk has converged (a system that has is frozen) or after
-    :data:`_GMRES_STEPS`; returns the solutions and which systems reached the tolerance (checked
-    on the true residual), for the caller to solve the others directly.
+    strips, is smooth, and GMRES (:func:`linalg.gmres`: Arnoldi with classical Gram-Schmidt
+    done twice, Givens rotations) reaches a residual of :data:`_GMRES_TOL` of the right-hand
+    side in 10-20 steps (of a matrix-vector product each) where an LU costs ``2 N^3 / 3``
+    flops. XLA operations only, no LAPACK call, so that chunks can run on several CPU devices
+    at once. Steps stop when every system of the chunk has converged (a system that has is
+    frozen) or after :data:`_GMRES_STEPS`; returns the solutions and which systems reached the
+    tolerance (checked on the true residual), for the caller to solve the others directly.
     """
-    c, n = rhs.shape
-    m = _GMRES_STEPS
-    dtype = rhs.dtype
-    tol = _GMRES_TOL[jnp.dtype(dtype).name]
     blocks = _block_inverses(doublet, n_span, strip_size)
-    beta = jnp.sqrt(jnp.sum(rhs * rhs, axis=-1))
-    safe_beta = jnp.where(beta > 0.0, beta, 1.0)
-    basis = jnp.zeros((c, m + 1, n), dtype).at[:, 0].set(rhs / safe_beta[:, None])
-    triangle = jnp.zeros((c, m, m), dtype)  # the rotated Hessenberg matrix, R
-    cosines = jnp.zeros((c, m), dtype)
-    sines = jnp.zeros((c, m), dtype)
-    residual = jnp.zeros((c, m + 1), dtype).at[:, 0].set(beta)  # g
-    steps = jnp.zeros((c,), jnp.int32)  # steps taken by each system
-    done = beta <= 0.0
-
-    def going(state):
-        k, *_, done = state
-        return (k < m) & ~jnp.all(done)
-
-    def step(state):
-        k, basis, triangle, cosines, sines, residual, steps, done = state
-        w = jnp.einsum("cij,cj->ci", doublet, _apply_blocks(blocks, basis[:, k]))
-        h = jnp.einsum("ckn,cn->ck", basis, w)  # rows beyond k are zero
-        w = w - jnp.einsum("ck,ckn->cn", h, basis)
-        again = jnp.einsum("ckn,cn->ck", basis, w)
-        w = w - jnp.einsum("ck,ckn->cn", again, basis)
-        h = h + again
-        h_next = jnp.sqrt(jnp.sum(w * w, axis=-1))
-
-        def rotate(i, col):  # the earlier rotations on the new column
-            a, b = col[:, i], col[:, i + 1]
-            col = col.at[:, i].set(cosines[:, i] * a + sines[:, i] * b)
-            return col.at[:, i + 1].set(-sines[:, i] * a + cosines[:, i] * b)
-
-        column = jax.lax.fori_loop(0, k, rotate, h.at[:, k + 1].set(h_next))  # (C, m + 1)
-        a, b = column[:, k], column[:, k + 1]
-        radius = jnp.sqrt(a * a + b * b)
-        safe = jnp.where(radius > 0.0, radius, 1.0)
-        cos_k, sin_k = a / safe, b / safe
-        column = column.at[:, k].set(radius).at[:, k + 1].set(0.0)
-        g_k = residual[:, k]
-        new_residual = residual.at[:, k].set(cos_k * g_k).at[:, k + 1].set(-sin_k * g_k)
-        next_vector = w / jnp.where(h_next > 0.0, h_next, 1.0)[:, None]
-        keep = done[:, None]
-        basis = basis.at[:, k + 1].set(jnp.where(keep, basis[:, k + 1], next_vector))
-        triangle = triangle.at[:, :, k].set(jnp.where(keep, triangle[:, :, k], column[:, :m]))
-        cosines = cosines.at[:, k].set(jnp.where(done, cosines[:, k], cos_k))
-        sines = sines.at[:, k].set(jnp.where(done, sines[:, k], sin_k))
-        residual = jnp.where(keep, residual, new_residual)
-        steps = jnp.where(done, steps, k + 1)
-        done = done | (jnp.abs(residual[:, k + 1]) <= tol * beta)
-        return k + 1, basis, triangle, cosines, sines, residual, steps, done
-
-    state = (jnp.int32(0), basis, triangle, cosines, sines, residual, steps, done)
-    _, basis, triangle, _, _, residual, steps, _ = jax.lax.while_loop(going, step, state)
-    # back substitution R y = g over each system's own steps (identity beyond them)
-    used = jnp.arange(m)[None, :] < steps[:, None]
-    diagonal = jnp.where(used, jnp.diagonal(triangle, axis1=-2, axis2=-1), 1.0)
-    g = jnp.where(used, residual[:, :m], 0.0)
-
-    def back(j, y):
-        i = m - 1 - j
-        value = (g[:, i] - jnp.sum(triangle[:, i, :] * y, axis=-1)) / diagonal[:, i]
-        return y.at[:, i].set(jnp.where(used[:, i], value, 0.0))
-
-    y = jax.lax.fori_loop(0, m, back, jnp.zeros((c, m), dtype))
-    mu = _apply_blocks(blocks, jnp.einsum("ck,ckn->cn", y, basis[:, :m]))
-    check = rhs - jnp.einsum("cij,cj->ci", doublet, mu)
-    converged = jnp.sqrt(jnp.sum(check * check, axis=-1)) <= _GMRES_CHECK * tol * beta
+    mu, converged, _ = linalg.gmres(doublet, rhs, partial(_apply_blocks, blocks),
+                                    steps=_GMRES_STEPS, tol=_GMRES_TOL[jnp.dtype(rhs.dtype).name])
     return mu, converged
 
 
@@ -1050,89 +983,20 @@ def _core_mesh(nodes: jax.Array, area: jax.Array, chord: jax.Array, alpha: jax.A
                         solver)
 
 
-def _chunk_size(chunk: int, total: int) -> int:
-    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
-        raise ValueError(f"chunk: expected a positive integer, got {chunk!r}")
-    if total >= chunk:
-        return int(chunk)
-    return max(min(_MIN_CHUNK, int(chunk)), 1 << max(total - 1, 0).bit_length())
-
-
-def _split(core, devices) -> tuple | None:
-    """``(sharded core, device count)`` running ``core`` on one chunk per device at once, or
-    ``None`` for one chunk per call on the default device: the direct solver (LAPACK custom
-    calls on two CPU devices at once deadlock, :mod:`panel2d`) or fewer than two devices."""
-    devices = tuple(jax.local_devices() if devices is None else devices)
-    if core.keywords.get("solver") != "gmres" or len(devices) < 2:
-        return None
-    return _sharded(core, devices, 1), len(devices)
-
-
 def _run(core, direct, inputs: tuple, size: int, shape: tuple[int, ...], devices
          ) -> Coefficients:
-    """Call ``core(*chunk)`` chunk by chunk over the leading axis of ``inputs`` and reshape the
-    results to ``shape``.
+    """Call ``core(*chunk)`` chunk by chunk over the leading axis of ``inputs``
+    (:func:`batched.run`) and reshape the results to ``shape``.
 
-    The last chunk is padded with copies of its first configuration. With several devices
-    (:func:`_split`) each call runs one chunk per device. Every call is dispatched before any
-    result is read back, so that the host's slicing overlaps the devices' work; systems that
-    ``core`` did not settle are solved again by ``direct``. Concrete inputs are sliced and the
-    results reassembled on the host (NumPy): a device slice per chunk would compile a program
-    per offset."""
-    total = inputs[0].shape[0]
-    host = not any(isinstance(v, jax.core.Tracer) for v in inputs)
-    if host:
-        inputs = tuple(np.asarray(v) for v in inputs)
-    xp = np if host else jnp
-    chunks = []
-    for start in range(0, total, size):
-        stop = min(start + size, total)
-        part = [v[start:stop] for v in inputs]
-        pad = size - (stop - start)
-        if pad:  # copies of a real configuration: zeros would make a singular matrix
-            part = [xp.concatenate([v, xp.repeat(v[:1], pad, axis=0)]) for v in part]
-        chunks.append((stop - start, part))
-    split = _split(core, devices) if host and len(chunks) > 1 else None
-    launched = []  # (the chunks of a call, its outputs), dispatched before any is read
-    if split is None:
-        launched = [([chunk], core(*chunk[1])) for chunk in chunks]
-    else:
-        sharded, d = split
-        for first in range(0, len(chunks), d):
-            some = chunks[first:first + d]
-            filled = some + [some[-1]] * (d - len(some))
-            launched.append((some, sharded(*(np.concatenate([c[1][k] for c in filled])
-                                             for k in range(len(inputs))))))
-    pieces = []
-    for some, (out, converged) in launched:
-        if host:
-            out, converged = jax.tree_util.tree_map(np.asarray, out), np.asarray(converged)
-        for i, (count, part) in enumerate(some):
-            rows = slice(i * size, i * size + count)
-            piece = jax.tree_util.tree_map(lambda v, r=rows: v[r], out)
-            failed = np.flatnonzero(~np.asarray(converged[rows])) if host else np.zeros(0, int)
-            if failed.size:  # systems GMRES did not settle: solve them directly
-                again, _ = direct(*(_pad_rows(v[failed]) for v in part))
-                piece = jax.tree_util.tree_map(
-                    lambda v, w, f=failed: _set_rows(v, f, np.asarray(w)[:f.size]), piece,
-                    again)
-            pieces.append(piece)
-    joined = pieces[0] if len(pieces) == 1 else jax.tree_util.tree_map(
-        lambda *vs: xp.concatenate(vs), *pieces)
+    A GMRES core (no LAPACK call) runs one chunk per device of ``devices``, and the systems it
+    did not settle are solved again by ``direct``; a direct core (LAPACK) runs one chunk at a
+    time on the default device (LAPACK custom calls on two CPU devices at once deadlock,
+    :mod:`batched`)."""
+    gmres = core.keywords.get("solver") == "gmres"
+    joined = batched.run(core, inputs, size, fallback=direct if gmres else None,
+                         concurrent=gmres, devices=devices)
     return jax.tree_util.tree_map(lambda v: jnp.asarray(v.reshape(shape + v.shape[1:])),
                                   joined)
-
-
-def _pad_rows(v: np.ndarray) -> np.ndarray:
-    """Pad the leading axis to the next power of two (at least 8) with copies of row 0."""
-    target = max(_MIN_CHUNK, 1 << max(v.shape[0] - 1, 0).bit_length())
-    return np.concatenate([v, np.repeat(v[:1], target - v.shape[0], axis=0)])
-
-
-def _set_rows(v: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
-    v = v.copy()
-    v[rows] = values
-    return v
 
 
 def _check_solver(solver: str) -> None:
@@ -1200,7 +1064,7 @@ def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
     fraction = jnp.broadcast_to(fraction, shape + (n_span,)).reshape(total, n_span)
     core = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver=solver)
     direct = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver="direct")
-    return _run(core, direct, (flat_nodes, *flat[:3], fraction), _chunk_size(chunk, total),
+    return _run(core, direct, (flat_nodes, *flat[:3], fraction), batched.chunk_size(chunk, total),
                 shape, devices)
 
 
@@ -1210,16 +1074,16 @@ def memory_bytes(n_chord: int, n_span: int, configurations: int = 1, *, chunk: i
     the ``n_chord x n_span`` mesh (``N = 2 n_chord n_span + n_chord`` panels, the tip cap
     included), before anything is allocated.
 
-    A compiled chunk of ``C`` configurations (:func:`_chunk_size`: at least 8, the padding of a
-    small batch) holds about 4.5 dense ``(N, N)`` matrices per configuration: the doublet
-    matrix, the moment matrix of the chordwise reconstruction, the assembled system and XLA's
-    work copies while they are combined. XLA's own memory analysis of the compiled core gave
+    A compiled chunk of ``C`` configurations (:func:`batched.chunk_size`: at least 8, the
+    padding of a small batch) holds about 4.5 dense ``(N, N)`` matrices per configuration: the
+    doublet matrix, the moment matrix of the chordwise reconstruction, the assembled system and
+    XLA's work copies while they are combined. XLA's own memory analysis of the compiled core gave
     9.1, 5.3 and 4.9 matrices per configuration at 110, 420 and 840 panels (``C = 8``,
     float64; the vectors' share falls with ``N``); ``--n-chord 5000`` asked XLA for 3.1 TB,
     this gives 3.2 TB. Times the chunks running at once (one per device).
     """
     n = 2 * int(n_chord) * int(n_span) + int(n_chord)
-    size = _chunk_size(int(chunk), max(int(configurations), 1))
+    size = batched.chunk_size(int(chunk), max(int(configurations), 1))
     running = min(math.ceil(max(int(configurations), 1) / size), max(int(devices), 1))
     return float(running * 4.5 * size * n * n * int(itemsize))
 
@@ -1270,4 +1134,4 @@ def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     options = dict(n_chord=n_chord, n_span=n_span, span_spacing=span_spacing, with_cp=with_cp)
     core = partial(_core_parameters, **options, solver=solver)
     direct = partial(_core_parameters, **options, solver="direct")
-    return _run(core, direct, (params,), _chunk_size(chunk, total), shape, devices)
+    return _run(core, direct, (params,), batched.chunk_size(chunk, total), shape, devices)

@@ -53,11 +53,12 @@ Decisions (documented where the dissertation is silent):
   dissertation's controllers reach): level 1 with ``theta`` uniform in ``|theta| <= 12`` deg and
   ``theta_d`` uniform in +-10 deg/s; a finer level with ``theta`` uniform over the region's
   extent, then ``theta_d`` uniform over the band's interval at that ``theta``
-  (:meth:`mgap_jax.core.quantized.Region.sample`). Inside a band, faster states are only crossed in
-  transit (band 1 is 1.7 deg wide in ``theta``: at 10 deg/s it is crossed in three decisions,
-  faster than +-5 N can turn the pendulum round), so starting finer levels there spends their
-  episodes on one-step falls: measured over 8 seeds, starting level 2 and 3 anywhere in their
-  band (``|theta_d| <= 50``) gives a median ``max |theta|`` after 5 s of 0.45 deg instead of 0.07.
+  (:meth:`mgap_jax.core.quantized.Polyhedron.sample`). Inside a band, faster states are only
+  crossed in transit (band 1 is 1.7 deg wide in ``theta``: at 10 deg/s it is crossed in three
+  decisions, faster than +-5 N can turn the pendulum round), so starting finer levels there
+  spends their episodes on one-step falls: measured over 8 seeds, starting level 2 and 3
+  anywhere in their band (``|theta_d| <= 50``) gives a median ``max |theta|`` after 5 s of
+  0.45 deg instead of 0.07.
 - RK4 with ``substeps = 2`` (25 ms): its error over one decision interval is about ``1e-9`` of
   the state, far below the quantization.
 """
@@ -344,17 +345,17 @@ class PendulumConfig:
         """Decisions per episode (1000 for 50 s of 0.05 s)."""
         return int(round(self.episode_seconds / self.dt))
 
-    def reach(self) -> quantized.Region:
+    def reach(self) -> quantized.Polyhedron:
         """The states a pendulum can be in: ``|theta| <= fall_angle``,
         ``|theta_d| <= theta_dot_limit`` (learning coordinates, deg and deg/s)."""
-        return quantized.Region.box(
+        return quantized.Polyhedron.box(
             (-self.fall_angle, -self.theta_dot_limit), (self.fall_angle, self.theta_dot_limit)
         )
 
-    def band(self, j: int) -> quantized.Region:
+    def band(self, j: int) -> quantized.Polyhedron:
         """The goal band of level ``j`` (from 0): ``|theta_d + s theta| <= w``."""
         slope, width = self.bands[j]
-        return quantized.Region.strip((slope, 1.0), 0.0, width)
+        return quantized.Polyhedron.strip((slope, 1.0), 0.0, width)
 
     def _check_nesting(self) -> None:
         reach = self.reach()
@@ -433,16 +434,18 @@ def observe(physics: jax.Array) -> dict[str, jax.Array]:
 
 def quantization_levels(config: PendulumConfig) -> tuple[quantized.Level, ...]:
     """The levels of the learning problem (see the module docstring)."""
-    slow = quantized.Region.box(
+    slow = quantized.Polyhedron.box(
         (-config.fall_angle, -config.start_theta_dot), (config.fall_angle, config.start_theta_dot)
     )
-    outer = quantized.Region.box((-config.fall_angle, -math.inf), (config.fall_angle, math.inf))
+    outer = quantized.Polyhedron.box(
+        (-config.fall_angle, -math.inf), (config.fall_angle, math.inf)
+    )
     out = []
     for j, (forces, spacing) in enumerate(zip(config.actions, config.quantization, strict=True)):
         if config.bands:
             goal = config.band(j)
         else:
-            goal = quantized.Region.box(
+            goal = quantized.Polyhedron.box(
                 (-config.goal_angle, -math.inf), (config.goal_angle, math.inf)
             )
         if j > 0:

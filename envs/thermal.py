@@ -80,6 +80,7 @@ class ThermalProblem(GridProblem):
     """Find the centres of the thermals of an updraft field (Ch. X)."""
 
     name = "thermal"
+    figures = ("updraft_field.png",)  # drawn by mgap_jax.report.plots
     reward = "thermal"
     metric_name = "vertical velocity w (m/s)"
 

@@ -24,6 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from mgap_jax.runtime import float64
+
+from . import wing as wing_problem
+from . import wingmesh
+
 # --------------------------------------------------------------------------- config ranges
 
 
@@ -175,11 +180,6 @@ def wing(values: Mapping[str, float], *, span: float, root_chord: float, tip_cho
          ) -> dict[str, Any]:
     """The validity of one wing's answer (``values``: CL, CDi, CD_pressure and CL_kj of
     panel3d) for its planform, angles and mesh."""
-    from mgap_jax import float64
-
-    from . import wing as wing_problem
-    from . import wingmesh
-
     reasons = []
     cl, cdi, cdp, kj = (float(values[k]) for k in ("CL", "CDi", "CD_pressure", "CL_kj"))
     area = span * 0.5 * (root_chord + tip_chord)

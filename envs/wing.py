@@ -9,7 +9,7 @@ method of :mod:`mgap_jax.envs.panel3d`: ``CL``, the induced drag ``CDi`` from th
 the pressure-integrated ``CD_pressure``, ``CL_CD = CL / CDi`` (the learning metric of Ch. IX)
 and ``Cm``.
 
-Goals are conditions on those coefficients, as for the airfoil (:func:`airfoil.parse_condition`):
+Goals are conditions on those coefficients, as for the airfoil (:func:`table.parse_condition`):
 ``"CL_CD = max +- 6"`` (the default, Table XXXIV: the best lift-to-drag ratio of the level-1
 table with ``gr1 = 6``), ``"CL >= 0.3"``, ``"CL_CD = 60 +- 2"``, and a list of them is their
 conjunction. ``max`` and ``min`` are resolved once, against the level-1 table; the goal value
@@ -27,12 +27,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import jax
 import numpy as np
 
 from mgap_jax.config import ConfigError, check, from_mapping
 from mgap_jax.core.problem import problem_section
 
-from .airfoil import TableProblem
+from . import panel3d, wingmesh
+from .table import TableProblem
 
 STATES = ("span", "root_chord", "tip_chord", "sweep")
 UNITS = {"span": "m", "root_chord": "m", "tip_chord": "m", "sweep": "deg"}
@@ -105,13 +107,12 @@ class WingProblem(TableProblem):
     """Morph a wing's planform until its lift-to-drag ratio meets the goal (Ch. IX)."""
 
     name = "wing"
+    figures = ("wing_episode.png",)  # drawn by mgap_jax.report.plots
     STATES, UNITS, LIMITS, LIMITS_TABLE = STATES, UNITS, LIMITS, "Table XXXIII"
     COEFFICIENTS, EXAMPLE = COEFFICIENTS, "CL_CD"
     CACHE, CACHE_VERSION = "wing", _CACHE_VERSION
 
     def __init__(self, config: WingConfig):
-        from . import wingmesh
-
         lower, upper = self._states(config)
         self.n_chord = config.n_chord if config.n_chord is not None else DEFAULT_MESH[0]
         self.n_span = config.n_span if config.n_span is not None else DEFAULT_MESH[1]
@@ -128,8 +129,6 @@ class WingProblem(TableProblem):
 
     def _compute(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """CL, CDi, CD_pressure, CL_CD and Cm at ``points``."""
-        from . import panel3d
-
         p = self.parameters(points)
         c = self.config
         result = panel3d.coefficients(
@@ -141,10 +140,6 @@ class WingProblem(TableProblem):
                 for k in COEFFICIENTS}
 
     def _memory(self, n_points: int) -> tuple[float, str, str]:
-        import jax
-
-        from . import panel3d
-
         itemsize = 8 if jax.config.jax_enable_x64 else 4  # the table's dtype follows JAX's
         estimate = panel3d.memory_bytes(self.n_chord, self.n_span, n_points, itemsize=itemsize,
                                         devices=len(jax.local_devices()))

@@ -88,7 +88,6 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import naca
-from .naca import _first, _host_array
 
 __all__ = [
     "MIN_N_CHORD",
@@ -374,7 +373,7 @@ def validate(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     """
     named = {"span": span, "root_chord": root_chord, "tip_chord": tip_chord,
              "sweep_deg": sweep_deg, "dihedral_deg": dihedral_deg, "twist_deg": twist_deg}
-    arrays = {name: _host_array(name, value) for name, value in named.items()}
+    arrays = {name: naca.host_array(name, value) for name, value in named.items()}
     for name, part in (("root", root), ("tip", tip)):
         if not isinstance(part, tuple | list) or len(part) != 3:
             raise ValueError(f"{name}: expected (thickness % chord, camber % chord, location "
@@ -393,12 +392,13 @@ def validate(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     for name, unit in (("span", "m"), ("root_chord", "m"), ("tip_chord", "m")):
         bad = ~(arrays[name] > 0.0)
         if bad.any():
-            raise ValueError(f"{name}: expected > 0 {unit}, got {_first(arrays[name], bad)}")
+            raise ValueError(f"{name}: expected > 0 {unit}, "
+                             f"got {naca.first_offender(arrays[name], bad)}")
     for name in ("sweep_deg", "dihedral_deg", "twist_deg"):
         bad = ~(np.abs(arrays[name]) < _MAX_ANGLE)
         if bad.any():
             raise ValueError(f"{name}: expected a magnitude below {_MAX_ANGLE:g} deg, "
-                             f"got {_first(arrays[name], bad)}")
+                             f"got {naca.first_offender(arrays[name], bad)}")
     for name, count, least in (("n_chord", n_chord, MIN_N_CHORD),
                                ("n_span", n_span, MIN_N_SPAN)):
         if count is None:

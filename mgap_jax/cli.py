@@ -8,53 +8,33 @@ paths are probed for writability and a run's memory is estimated (:mod:`mgap_jax
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
 import warnings
 from pathlib import Path
 
-from mgap_jax import runtime
+import jax
+import numpy as np
+
+from mgap_jax import api, runtime
+from mgap_jax.atomic import check_target, check_writable
+from mgap_jax.config import ConfigError
+from mgap_jax.core import approximation, limits
+from mgap_jax.envs import DESCRIPTIONS, airfoil, naca, panel2d, panel3d, validity, wing, wingmesh
+from mgap_jax.report import (
+    documents,
+    plots,
+    plots_dynamic,
+    plots_fit,
+    plots_wing,
+    quantized_report,
+)
+from mgap_jax.reproduction import command as reproduction_command
+from mgap_jax.runs import driver, dynamic, presets, rundir, study, sweep
+from mgap_jax.runs.progress import LevelBar, SweepBar
 from mgap_jax.runtime import float64
-
-
-class _Bar:
-    """A tqdm progress bar per level: episodes learned, regions, current success."""
-
-    def __init__(self, quiet: bool):
-        self.quiet = quiet
-        self.bar = None
-
-    def level(self, level: int, n_regions: int, total_episodes: int) -> None:
-        self.close()
-        if self.quiet:
-            return
-        from tqdm import tqdm
-
-        label = f"level {level} ({n_regions} ROI{'s' if n_regions > 1 else ''})"
-        self.bar = tqdm(total=total_episodes, desc=label, unit="ep", leave=True,
-                        dynamic_ncols=True, file=sys.stderr)
-
-    def task(self, label: str, total_episodes: int) -> None:
-        """A bar with a label of its own (a quantized run's levels)."""
-        self.close()
-        if self.quiet:
-            return
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total_episodes, desc=label, unit="ep", leave=True,
-                        dynamic_ncols=True, file=sys.stderr)
-
-    def advance(self, episodes: int, success: float) -> None:
-        if self.bar is not None:
-            self.bar.update(episodes)
-            if success == success:  # not NaN (a quantized run has no Monte Carlo success)
-                self.bar.set_postfix(success=f"{100 * success:.1f}%")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
 
 
 def _default_out(name: str) -> Path:
@@ -63,9 +43,6 @@ def _default_out(name: str) -> Path:
 
 def _resolve(name_or_path: str):
     """The configuration of a preset name or a TOML path (a directory is refused by name)."""
-    from mgap_jax.config import ConfigError
-    from mgap_jax.runs import presets
-
     if Path(name_or_path).is_dir():
         raise ConfigError(f"config: {name_or_path} is a directory (expected a preset name or a "
                           "TOML file)")
@@ -86,74 +63,62 @@ def _check_flag(value, flag: str, *, lo=None, hi=None, integer: bool = False) ->
 
 def _check_figure_path(target: Path, flag: str) -> None:
     """Refuse, before any work, a figure path that is a directory or cannot be written."""
-    from mgap_jax.runs import results
-
     if target.is_dir():
         raise FileExistsError(f"{flag}: {target} is a directory (expected a figure file name, "
                               "e.g. figure.png)")
-    results.check_writable(target, flag)
+    check_writable(target, flag)
 
 
 def _flag_values(config, flags):
     """``config`` with the values of ``flags`` (``(flag, section, key, value)``), each checked
     as its key is; a refusal names the flag the user typed, then the key it sets."""
-    from mgap_jax.config import ConfigError
-
     for flag, section, key, value in flags:
         if value is None:
             continue
         try:
             config = config.replace(**{section: {key: value}})
         except ConfigError as error:
-            text = str(error)
-            prefix = f"{section}.{key}:"
-            raise ConfigError(f"{flag} ({section}.{key}):{text[len(prefix):]}"
-                              if text.startswith(prefix) else f"{flag}: {text}") from None
+            if error.key == f"{section}.{key}":  # the key the flag sets: name the flag first
+                raise ConfigError(f"{flag} ({section}.{key}): {error.reason}") from None
+            raise ConfigError(f"{flag}: {error}") from None
     return config
 
 
 def _run(args) -> int:
-    from mgap_jax.core import limits
-    from mgap_jax.report import markdown as report
-    from mgap_jax.runs import driver, results
-
     config = _resolve(args.config)
     config = _flag_values(config, [("--seed", "run", "seed", args.seed),
                                          ("--seeds", "run", "seeds", args.seeds),
                                          ("--episodes", "budget", "episodes", args.episodes)])
     out = Path(args.out) if args.out else _default_out(config.name or "run")
-    results.check_target(out, args.force)
-    results.check_writable(out, "--out")  # before any work
+    check_target(out, args.force)
+    check_writable(out, "--out")  # before any work
     # the first level's arrays, before the problem builds tables
     limits.check_run(config, box=driver.problem_box(config))
     if config.study.enabled:
         return _run_study(config, out, args)
     problem = driver.build_problem(config)
-    from mgap_jax.runs import dynamic
 
     if dynamic.is_quantized(problem):
         return _run_dynamic(config, problem, out, args)
-    bar = _Bar(args.quiet)
+    bar = LevelBar(args.quiet)
     try:
         result = driver.run(config, problem=problem, progress=bar)
     finally:
         bar.close()
-    path = results.save(result, out, force=args.force, figures=not args.no_figures)
+    path = api.save(result, out, problem=problem, figures=not args.no_figures, force=args.force)
     if not args.quiet:
-        print(report.text_table(result))
+        print(documents.text_table(result))
         print(f"run directory: {path}")
     return 0
 
 
 def _run_dynamic(config, problem, out: Path, args) -> int:
-    from mgap_jax.runs import dynamic
-
-    bar = _Bar(args.quiet)
+    bar = LevelBar(args.quiet)
     try:
         result = dynamic.run(config, problem, progress=bar)
     finally:
         bar.close()
-    path = dynamic.save(result, out, force=args.force, figures=not args.no_figures)
+    path = api.save(result, out, problem=problem, figures=not args.no_figures, force=args.force)
     if not args.quiet:
         data = dynamic.summary(result)
         print(_simulation_table(data["runs"]))
@@ -180,19 +145,19 @@ def _simulation_table(runs) -> str:
 
 
 def _simulate(args) -> int:
-    from mgap_jax.core import limits
-    from mgap_jax.report import plots_dynamic
-    from mgap_jax.runs import dynamic, results
-
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ValueError(f"--seconds: expected a positive, finite duration, got "
                          f"{args.seconds:g}")
-    if not dynamic.is_run(args.run_dir):
+    try:
+        kind = rundir.kind_of(args.run_dir)
+    except FileNotFoundError:
+        kind = None
+    if kind != "quantized":
         raise FileNotFoundError(f"run directory: {args.run_dir} is not a run of a quantized "
                                 "problem (no learned.npz)")
     out = Path(args.out) if args.out else Path(args.run_dir)
-    results.check_writable(out / "simulation.png", "--out")
-    result = dynamic.load(args.run_dir, simulated=False)
+    check_writable(out / "simulation.png", "--out")
+    result = rundir.load(args.run_dir, simulated=False)
     dt = float(getattr(result.problem, "dt", 0.0) or 0.0)
     if dt > 0:
         decisions = round(args.seconds / dt)
@@ -211,13 +176,11 @@ def _simulate(args) -> int:
     else:
         raise ValueError(f"--seed: expected one of the run's seeds "
                          f"{', '.join(map(str, result.seeds))}, got {args.seed}")
-    bands, goal_angle = dynamic._goal_drawing(result)
+    bands, goal_angle = quantized_report.goal_drawing(result)
     paths = plots_dynamic.trajectory_figures(
         out, trajectory, run=run, bands=bands, goal_angle=goal_angle, prefix="simulation",
         title=f"{result.config.name}, seed {result.seeds[run]}, {args.seconds:g} s")
     if args.json:
-        import json
-
         print(json.dumps({"seconds": args.seconds, "seeds": result.seeds, **metrics,
                           "figures": [str(p) for p in paths]}))
     elif not args.quiet:
@@ -229,53 +192,16 @@ def _simulate(args) -> int:
 
 
 def _run_study(config, out: Path, args) -> int:
-    from mgap_jax.runs import study
-
-    bar = _Bar(args.quiet)
+    bar = LevelBar(args.quiet)
     try:
         result = study.run(config, progress=bar)
     finally:
         bar.close()
-    path = study.save(result, out, force=args.force, figures=not args.no_figures)
+    path = api.save(result, out, figures=not args.no_figures, force=args.force)
     if not args.quiet:
-        print(study.text_table(study.summary(result)))
+        print(documents.text_table(result))
         print(f"study directory: {path}")
     return 0
-
-
-class _SweepBar:
-    """One progress bar over a whole sweep: the episodes learned in every group and level."""
-
-    def __init__(self, quiet: bool):
-        self.bar = None
-        self.quiet = quiet
-        self.group = ""
-
-    def start(self, runs: int, groups: int) -> None:
-        self.group = f"group 1 of {groups}, "
-        if self.quiet:
-            return
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=None, desc=f"sweep: {runs} runs in {groups} group"
-                        f"{'s' if groups > 1 else ''}", unit="ep", dynamic_ncols=True,
-                        file=sys.stderr)
-
-    def level(self, level: int, n_regions: int, total_episodes: int) -> None:
-        if self.bar is not None:
-            self.bar.set_postfix_str(f"{self.group}level {level}")
-
-    def advance(self, episodes: int, success: float) -> None:
-        if self.bar is not None:
-            self.bar.update(episodes)
-
-    def groups_done(self, done: int, total: int) -> None:
-        self.group = f"group {min(done + 1, total)} of {total}, "
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
 
 
 def _start_processes(args) -> bool:
@@ -302,7 +228,6 @@ def _start_processes(args) -> bool:
         if not 0 <= args.process_id < args.num_processes:
             raise ValueError(f"--process-id: expected 0 to {args.num_processes - 1}, got "
                              f"{args.process_id}")
-    import jax
 
     if args.distributed:
         jax.distributed.initialize()
@@ -318,16 +243,10 @@ def _sweep(args) -> int:
         return _sweep_here(args)
     finally:
         if distributed:
-            import jax
-
             jax.distributed.shutdown()
 
 
 def _sweep_here(args) -> int:
-    import jax
-
-    from mgap_jax.runs import sweep
-
     _check_flag(args.max_runs, "--max-runs", lo=1, integer=True)
 
     leader = jax.process_index() == 0
@@ -335,7 +254,7 @@ def _sweep_here(args) -> int:
     config = _flag_values(config, [("--episodes", "budget", "episodes", args.episodes)])
     grid = sweep.parse_grid(args.grid or [])
     out = Path(args.out) if args.out else _default_out(f"{config.name or 'sweep'}-sweep")
-    bar = _SweepBar(args.quiet or not leader)
+    bar = SweepBar(args.quiet or not leader)
     try:
         result = sweep.sweep(config, grid, args.seeds, out=out, max_runs=args.max_runs,
                              force=args.force, progress=bar, on_group=bar.groups_done,
@@ -344,17 +263,14 @@ def _sweep_here(args) -> int:
         bar.close()
     if not leader:
         return 0
-    sweep.save(result, out, figures=not args.no_figures)
+    api.save(result, out, figures=not args.no_figures)
     if not args.quiet:
-        print(sweep.text_table(sweep.summary(result)))
+        print(documents.text_table(result))
         print(f"sweep directory: {out}")
     return 0
 
 
 def _list(args) -> int:
-    from mgap_jax.envs import DESCRIPTIONS
-    from mgap_jax.runs import presets
-
     print("problems:")
     for name, text in DESCRIPTIONS.items():
         print(f"  {name:<20} {text}")
@@ -365,23 +281,12 @@ def _list(args) -> int:
 
 
 def _plot(args) -> int:
-    from mgap_jax.report import plots
-    from mgap_jax.runs import dynamic, results, study
-
     out = Path(args.out) if args.out else Path(args.run_dir)
-    results.check_writable(out / "figure.png", "--out")
-    if dynamic.is_run(args.run_dir):
-        result = dynamic.load(args.run_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        names = dynamic.draw_all(result, out)
-    elif study.is_study(args.run_dir):
-        data, saved = study.load(args.run_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        names = study.draw_all(data, saved, out)
-    else:
-        result = results.load(args.run_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        names = plots.draw_all(result, out)
+    check_writable(out / "figure.png", "--out")
+    result = rundir.load(args.run_dir)
+    problem = result.problem if result.kind == "quantized" else driver.build_problem(
+        result.config) if result.kind == "mgap" else None
+    names = documents.redraw(result, out, problem=problem)
     if not args.quiet:
         for name in names:
             print(out / name)
@@ -389,10 +294,6 @@ def _plot(args) -> int:
 
 
 def _fit(args) -> int:
-    import json
-
-    from mgap_jax.core import approximation, limits
-
     _check_flag(args.seed, "--seed", lo=0, hi=limits.SEED_MAX, integer=True)
     _check_flag(args.max_gene, "--max-gene", lo=0, hi=15, integer=True)
     _check_flag(args.parsimony, "--parsimony")  # the ranges: approximation.fit's
@@ -420,22 +321,15 @@ def _fit(args) -> int:
               f"{result.training_mse:.6g}, left out {result.held_out_mse:.6g}; "
               f"{result.parameters} stored numbers; {result.generations} generations")
     if args.plot:
-        approximation.draw(result, x, y, target, title=Path(args.data).name)
+        plots_fit.draw_fit(result, x, y, target, title=Path(args.data).name)
         if not args.json:
             print(f"figure: {target}")
     return 0
 
 
 def _airfoil(args) -> int:
-    import json
-
     if args.plot and args.plot_out:  # before any work
         _check_figure_path(Path(args.plot_out), "--plot-out")
-
-    import numpy as np
-
-    from mgap_jax.core import limits
-    from mgap_jax.envs import airfoil, naca, panel2d, validity
 
     t, m, p, alpha = args.thickness, args.camber, args.location, args.alpha
     try:
@@ -477,8 +371,6 @@ def _airfoil(args) -> int:
               f"{values['cd']:.6f} (pressure), cm_le {values['cm_le']:.5f}, cm_c4 "
               f"{values['cm_c4']:.5f} (nose-up positive)")
     if args.plot:
-        from mgap_jax.report import plots
-
         default = f"{name.replace(' ', '_').lower()}_alpha{alpha:g}.png"
         target = Path(args.plot_out) if args.plot_out else Path(default)
         plots.draw_section(nodes, np.asarray(out.cp), values, target,
@@ -497,15 +389,8 @@ def _naca_digits(text: str, flag: str) -> tuple[float, float, float]:
 
 
 def _wing(args) -> int:
-    import json
-
     if args.plot and args.plot_out:  # before any work
         _check_figure_path(Path(args.plot_out), "--plot-out")
-
-    import numpy as np
-
-    from mgap_jax.core import limits
-    from mgap_jax.envs import panel3d, validity, wing, wingmesh
 
     root = _naca_digits(args.root, "root")
     tip = _naca_digits(args.tip, "tip")
@@ -572,8 +457,6 @@ def _wing(args) -> int:
               f"pressure-integrated {values['CD_pressure']:.6f}), CL/CD {values['CL_CD']:.3f}, "
               f"Cm {values['Cm']:.5f} (about the root leading edge, nose-up positive)")
     if args.plot:
-        from mgap_jax.report import plots_wing
-
         default = (f"wing_b{args.span:g}_cr{args.root_chord:g}_ct{args.tip_chord:g}_"
                    f"sweep{args.sweep:g}_alpha{args.alpha:g}.png")
         target = Path(args.plot_out) if args.plot_out else Path(default)
@@ -729,9 +612,7 @@ def parser() -> argparse.ArgumentParser:
     simulation.add_argument("--quiet", action="store_true")
     simulation.set_defaults(handler=_simulate)
 
-    from mgap_jax.reproduction import reproduce
-
-    reproduce.add_parser(commands)
+    reproduction_command.add_parser(commands)
 
     plot = commands.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", metavar="RUN_DIR")
@@ -749,7 +630,6 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    from mgap_jax.config import ConfigError
 
     if args.handler is not _list:
         runtime.configure()  # before the first JAX computation: the small-loop kernels

@@ -20,7 +20,17 @@ from typing import Any
 
 
 class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
+    """A configuration value is missing, unknown, of the wrong type or out of range.
+
+    Raised as ``ConfigError(reason, key=KEY)`` its message is ``KEY: reason`` and it keeps both:
+    ``key`` (``section.name``, or what else it is about, e.g. ``config`` for the file) and
+    ``reason``; raised with a message alone, both are None.
+    """
+
+    def __init__(self, message: str, *, key: str | None = None):
+        super().__init__(message if key is None else f"{key}: {message}")
+        self.key = key
+        self.reason = message if key is not None else None
 
 
 #: The largest finite float32: a config number beyond it would be inf in a float32 run.
@@ -45,38 +55,39 @@ def _coerce(value: Any, tp, name: str) -> Any:
             try:
                 return _coerce(value, option, name)
             except ConfigError as error:
-                errors.append(str(error).split(": ", 1)[1])
-        raise ConfigError(f"{name}: {' or '.join(errors)}")
+                errors.append(error.reason or str(error))
+        raise ConfigError(" or ".join(errors), key=name)
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple):
-            raise ConfigError(f"{name}: expected a list, got {value!r}")
+            raise ConfigError(f"expected a list, got {value!r}", key=name)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(v, args[0], f"{name}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
-            raise ConfigError(f"{name}: expected a list of {len(args)}, got {len(value)} entries")
+            raise ConfigError(f"expected a list of {len(args)}, got {len(value)} entries",
+                              key=name)
         return tuple(_coerce(v, a, f"{name}[{i}]") for i, (v, a) in enumerate(zip(value, args,
                                                                                   strict=True)))
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+            raise ConfigError(f"expected true or false, got {value!r}", key=name)
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+            raise ConfigError(f"expected an integer, got {value!r}", key=name)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name}: expected a number, got {value!r}")
+            raise ConfigError(f"expected a number, got {value!r}", key=name)
         if not math.isfinite(value):
-            raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+            raise ConfigError(f"expected a finite number, got {value!r}", key=name)
         if abs(value) > FLOAT32_MAX:  # a float32 run would hold it as inf
-            raise ConfigError(f"{name}: expected a number of magnitude at most {FLOAT32_MAX:.4g} "
-                              f"(float32's range), got {value!r}")
+            raise ConfigError(f"expected a number of magnitude at most {FLOAT32_MAX:.4g} "
+                              f"(float32's range), got {value!r}", key=name)
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{name}: expected a string, got {value!r}")
+            raise ConfigError(f"expected a string, got {value!r}", key=name)
         return value
     if tp is typing.Any:
         return value
@@ -98,12 +109,12 @@ def from_mapping(cls, data: Mapping[str, Any] | None, section: str):
         key = f"{section}.{name}"
         if name not in data:
             if spec.default is dataclasses.MISSING and spec.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"{key}: missing (required)")
+                raise ConfigError("missing (required)", key=key)
             continue
         value = _coerce(data[name], hints[name], key)
         rule = spec.metadata.get("check")
         if rule is not None and value is not None and not rule(value):
-            raise ConfigError(f"{key}: expected {spec.metadata['expected']}, got {value!r}")
+            raise ConfigError(f"expected {spec.metadata['expected']}, got {value!r}", key=key)
         _check_int_range(value, key, spec.metadata.get("max_int", INT32_MAX))
         values[name] = value
     return cls(**values)
@@ -122,8 +133,8 @@ def _check_int_range(value: Any, key: str, largest: int) -> None:
         return
     if isinstance(value, int) and not isinstance(value, bool) and not (
             -INT32_MAX - 1 <= value <= largest):
-        raise ConfigError(f"{key}: expected an integer of at most {largest} (a 32-bit "
-                          f"value), got {value}")
+        raise ConfigError(f"expected an integer of at most {largest} (a 32-bit value), got "
+                          f"{value}", key=key)
 
 
 def to_mapping(obj) -> dict[str, Any]:
@@ -192,9 +203,6 @@ class AAGConfig:
             lambda v: 0 < v < 1 and abs(1 / v - round(1 / v)) < 1e-9,
             "a factor gf in (0, 1) with 1/gf an integer",
         ),
-    )
-    gw: float | None = field(
-        default=None, metadata=check(lambda v: 0 < v <= 1, "a goal-range factor in (0, 1]")
     )
     cluster_method: str = field(
         default="inconsistent",
@@ -409,7 +417,7 @@ class Config:
         return from_dict(merged)
 
 
-_SECTIONS = {
+SECTIONS = {
     "learning": LearningConfig,
     "aag": AAGConfig,
     "pc": PCConfig,
@@ -423,11 +431,14 @@ _SECTIONS = {
 def from_dict(data: Mapping[str, Any]) -> Config:
     """A :class:`Config` from nested mappings (as read from TOML)."""
     data = dict(data)
-    unknown = sorted(set(data) - set(_SECTIONS) - {"problem", "name", "description"})
+    unknown = sorted(set(data) - set(SECTIONS) - {"problem", "name", "description"})
     if unknown:
         raise ConfigError(
-            f"{unknown[0]}: unknown section (expected problem, {', '.join(_SECTIONS)})"
+            f"{unknown[0]}: unknown section (expected problem, {', '.join(SECTIONS)})"
         )
+    if isinstance(data.get("aag"), Mapping) and "gw" in data["aag"]:  # never read: refused
+        raise ConfigError("is the problem's goal factor: set [problem] goal_factor (the thermal, "
+                          "airfoil and wing problems take it)", key="aag.gw")
     problem = data.get("problem")
     if not isinstance(problem, Mapping) or "name" not in problem:
         raise ConfigError("problem.name: missing (required: which problem to learn)")
@@ -435,12 +446,12 @@ def from_dict(data: Mapping[str, Any]) -> Config:
     for key in ("name", "description"):
         texts[key] = data.get(key, "")
         if not isinstance(texts[key], str):
-            raise ConfigError(f"{key}: expected a string, got {texts[key]!r}")
+            raise ConfigError(f"expected a string, got {texts[key]!r}", key=key)
     sections = {}
-    for key, cls in _SECTIONS.items():
+    for key, cls in SECTIONS.items():
         value = data.get(key, {})
         if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: expected a table of keys, got {value!r}")
+            raise ConfigError(f"expected a table of keys, got {value!r}", key=key)
         sections[key] = from_mapping(cls, value, key)
     run = sections["run"]
     if run.seed + run.seeds - 1 > SEED_MAX:
@@ -460,7 +471,7 @@ def to_dict(config: Config) -> dict[str, Any]:
         "description": config.description,
         "problem": _plain(dict(config.problem)),
     }
-    for key in _SECTIONS:
+    for key in SECTIONS:
         if key == "study" and not config.study.enabled:
             continue  # an ordinary run has no [study] table
         out[key] = to_mapping(getattr(config, key))

@@ -7,6 +7,8 @@ import sys
 import pytest
 
 from mgap_jax import cli, runtime
+from mgap_jax import config as config_module
+from mgap_jax.config import ConfigError
 
 
 def _error(capsys, argv):
@@ -155,6 +157,7 @@ def test_a_study_runs_as_one_command_and_replots(tmp_path, capsys):
 
 def test_airfoil_prints_the_panel_coefficients_of_one_section(capsys, tmp_path, x64):
     import numpy as np
+
     from mgap_jax.envs import panel2d
 
     assert cli.main(["airfoil", "--thickness", "12", "--camber", "2", "--location", "0.4",
@@ -185,3 +188,19 @@ def test_airfoil_prints_the_panel_coefficients_of_one_section(capsys, tmp_path, 
 )
 def test_airfoil_refuses_bad_sections(capsys, argv, expected):
     assert expected in _error(capsys, ["airfoil", *argv])
+
+
+def test_a_config_error_keeps_the_key_it_is_about():
+    with pytest.raises(ConfigError) as info:
+        config_module.from_dict({"problem": {"name": "thermal"}, "learning": {"alpha": "fast"}})
+    assert info.value.key == "learning.alpha"
+    assert info.value.reason == "expected a number, got 'fast'"
+    assert str(info.value) == "learning.alpha: expected a number, got 'fast'"
+    assert ConfigError("config: no such file").key is None
+
+
+def test_the_goal_factor_is_the_problems_and_aag_gw_is_refused():
+    """``[aag] gw`` was once checked and then never read (the goal factor is the problem's)."""
+    with pytest.raises(ConfigError, match=r"^aag.gw: is the problem's goal factor: set "
+                                          r"\[problem\] goal_factor"):
+        config_module.from_dict({"problem": {"name": "thermal"}, "aag": {"gw": 0.5}})

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import bowl_config
 
+import mgap_jax
 from mgap_jax import config as config_module
 from mgap_jax.config import ConfigError
 from mgap_jax.core.grids import Grid
@@ -137,11 +138,11 @@ def test_thermal_counts_match_the_dissertation_single_resolution():
 
 def test_saved_run_loads_back(bowl, tmp_path):
     result = driver.run(_config(), problem=bowl)
-    path = results.save(result, tmp_path / "run", figures=False)
+    path = mgap_jax.save(result, tmp_path / "run", problem=bowl, figures=False)
     assert sorted(p.name for p in path.iterdir()) == [
         "arrays.npz", "config.toml", "report.md", "summary.json"
     ]
-    loaded = results.load(path)
+    loaded = mgap_jax.load(path)
     assert [r.grid for r in loaded.regions] == [r.grid for r in result.regions]
     for a, b in zip(loaded.regions, result.regions, strict=True):
         np.testing.assert_array_equal(a.q, b.q)
@@ -187,8 +188,8 @@ def test_q_snapshots_are_the_tables_at_those_episode_counts(bowl, tmp_path):
     np.testing.assert_array_equal(snapshots[1], region.q)  # the last one is the final table
     shorter = driver.run(config.replace(budget={"episodes": 100}), problem=bowl)
     np.testing.assert_array_equal(snapshots[0], shorter.levels[0].regions[0].q)
-    results.save(result, tmp_path / "run")
-    again = results.load(tmp_path / "run").levels[0].regions[0]
+    mgap_jax.save(result, tmp_path / "run", problem=bowl)
+    again = mgap_jax.load(tmp_path / "run").levels[0].regions[0]
     np.testing.assert_array_equal(again.q_snapshots, snapshots)
     assert again.snapshot_episodes == (100, 300)
     assert "q_snapshots" not in (tmp_path / "run" / "summary.json").read_text()

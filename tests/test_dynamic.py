@@ -6,12 +6,13 @@ import json
 
 import numpy as np
 import pytest
-from mgap_jax.envs import pendulum
 
+import mgap_jax
 from mgap_jax import cli
 from mgap_jax.config import ConfigError
 from mgap_jax.core import quantized
-from mgap_jax.runs import driver, dynamic, presets
+from mgap_jax.envs import pendulum
+from mgap_jax.runs import driver, dynamic, presets, rundir
 
 
 def _small(name="pendulum-aag", episodes=60, seeds=2):
@@ -60,14 +61,15 @@ def test_a_run_equals_the_library_learner_and_reports_the_300_s_simulation(tmp_p
               else r["max_abs_theta_deg_after_5s"] for r in data["runs"]]
     expected = float(np.median(values))
     assert (data["max_abs_theta_deg_after_5s"] is None) == (not np.isfinite(expected))
-    path = dynamic.save(result, tmp_path / "run")
+    path = mgap_jax.save(result, tmp_path / "run")
     names = {p.name for p in path.iterdir()}
     assert {"config.toml", "summary.json", "learned.npz", "report.md", "value_policy.png",
             "simulation_10s_history.png", "simulation_10s_phase.png",
             "simulation_300s_history.png", "simulation_300s_phase.png"} <= names
     saved = json.loads((path / "summary.json").read_text())
     assert "max_abs_theta_deg_after_5s" in saved and "max_abs_theta_dot_deg_after_5s" in saved
-    again = dynamic.load(path)
+    again = mgap_jax.load(path)
+    assert rundir.kind_of(path) == "quantized" == saved["kind"]
     for mine, loaded in zip(result.learned.levels, again.learned.levels, strict=True):
         np.testing.assert_array_equal(mine.q, loaded.q)
 

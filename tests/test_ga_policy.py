@@ -10,7 +10,7 @@ from mgap_jax import config as config_module
 from mgap_jax.core import basis, controller
 from mgap_jax.core.ga_policy import GAPolicy
 from mgap_jax.core.grids import Grid
-from mgap_jax.runs import driver, results
+from mgap_jax.runs import driver, results, rundir
 
 
 def _config(**sections):
@@ -238,8 +238,8 @@ def test_pc_judges_the_policy_source_not_the_tables(bowl):
 
 @pytest.mark.slow  # about 54 s on 2 cores with the module's MGAP run
 def test_mgap_run_directory_round_trip(mgap_run, tmp_path):
-    path = results.save(mgap_run, tmp_path / "run", figures=False)
-    loaded = results.load(path)
+    path = rundir.save(mgap_run, tmp_path / "run")
+    loaded = rundir.load(path)
     for a, b in zip(loaded.regions, mgap_run.regions, strict=True):
         np.testing.assert_array_equal(a.q_approx, b.q_approx)
     for level_a, level_b in zip(loaded.levels, mgap_run.levels, strict=True):

@@ -10,6 +10,7 @@ from mgap_jax.core.grids import (
     multi_resolution_vertex_count,
     pair_count,
     single_resolution_vertex_count,
+    spans,
     vertex_count,
 )
 
@@ -64,3 +65,10 @@ def test_index_coordinate_round_trip():
     # C order: the last axis varies fastest, so its stride is 1.
     assert grid.strides == (63, 3, 1)
     np.testing.assert_allclose(vertices[1] - vertices[0], [0.0, 0.0, 1.0])
+
+
+def test_spans_join_neighbouring_grid_values_only():
+    values = [0.0, 0.5, 1.0, 1.5, 2.0, 0.5]
+    mask = [True, True, False, True, True, True]
+    assert spans(values, mask, 0.5) == [[0.0, 0.5], [1.5, 2.0]]
+    assert spans(values, [False] * 6, 0.5) == []

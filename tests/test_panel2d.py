@@ -10,12 +10,12 @@ import subprocess
 import sys
 import textwrap
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from mgap_jax.envs import naca, panel2d
 from scipy.optimize import brentq
+
+from mgap_jax.envs import batched, naca, panel2d
 
 # --------------------------------------------------------------------------- references
 
@@ -338,15 +338,6 @@ def test_float32_lift_agrees_with_float64(x64):
     assert np.max(np.abs(np.asarray(r64r.cl) - np.asarray(r64.cl))) < 1e-5
 
 
-def test_float32_atan2_polynomial():
-    y, x = np.meshgrid(np.linspace(-3, 3, 301), np.linspace(-3, 3, 301))
-    y = np.concatenate([y.ravel(), [0.0, 0.0, -0.0, 1e-30, 5.0, -5.0]]).astype(np.float32)
-    x = np.concatenate([x.ravel(), [0.0, -1.0, -1.0, -1.0, 0.0, 0.0]]).astype(np.float32)
-    got = np.asarray(panel2d._atan2(jnp.asarray(y), jnp.asarray(x)), np.float64)
-    want = np.arctan2(y.astype(np.float64), x.astype(np.float64))
-    assert np.max(np.abs(got - want)) < 3e-7
-
-
 @pytest.mark.parametrize(
     ("call", "name"),
     [
@@ -392,8 +383,8 @@ def test_refinement_of_unlike_sections_falls_back_to_the_direct_solve(monkeypatc
     t, m = rng.uniform(10, 18, 40), rng.uniform(0, 5, 40)
     p, alpha = rng.uniform(0.2, 0.8, 40), rng.uniform(-5, 5, 40)
     calls = []
-    original = panel2d._pad_rows
-    monkeypatch.setattr(panel2d, "_pad_rows", lambda v: calls.append(len(v)) or original(v))
+    original = batched.pad_rows  # the executor pads the rows it hands to the direct solve
+    monkeypatch.setattr(batched, "pad_rows", lambda v: calls.append(len(v)) or original(v))
     monkeypatch.setattr(panel2d, "_REFINE_STEPS", 1)  # too few steps for unlike sections
     refined = panel2d.coefficients(t, m, p, alpha, 60, chunk=16, solver="refine")
     assert calls, "some sections were handed to the direct solve"
@@ -403,15 +394,6 @@ def test_refinement_of_unlike_sections_falls_back_to_the_direct_solve(monkeypatc
 def test_unknown_solver_is_refused():
     with pytest.raises(ValueError, match="solver: expected one of refine, direct"):
         panel2d.coefficients(12.0, 2.0, 0.4, 0.0, 40, solver="lu")
-
-
-def test_inverse_by_gauss_jordan_with_pivoting(x64):
-    rng = np.random.default_rng(5)
-    a = rng.standard_normal((3, 30, 30))
-    a[1, 0, 0] = 0.0  # a zero leading entry: the row exchange is needed
-    a[2] += 10 * np.eye(30)
-    inverse = np.asarray(jax.vmap(panel2d._inverse)(jnp.asarray(a)))
-    np.testing.assert_allclose(inverse, np.linalg.inv(a), rtol=0, atol=1e-10)
 
 
 def test_refinement_core_has_no_lapack_call():
@@ -428,12 +410,12 @@ def test_refinement_core_has_no_lapack_call():
 DEVICES_SCRIPT = textwrap.dedent("""
     import numpy as np
     import jax
-    from mgap_jax.envs import naca, panel2d
+    from mgap_jax.envs import batched, naca, panel2d
     t, m = np.meshgrid(np.linspace(10.0, 18.0, 7), np.linspace(0.0, 5.0, 9), indexing="ij")
     alpha = np.array([-2.0, 3.0])[:, None, None]
     # 63 sections in chunks of 16: 4 chunks (the last padded), 2 calls on 2 devices
     grid = panel2d.coefficients(t, m, 0.4, alpha, 40, chunk=16)
-    split = len(panel2d._SHARDED)
+    split = len(batched._SHARDED)
     # too few steps: the direct fallback (chunks of 8, a fresh compilation)
     panel2d._REFINE_STEPS = 1
     rng = np.random.default_rng(3)

@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from mgap_jax.envs import panel3d, wingmesh
 
 from mgap_jax import float64
+from mgap_jax.envs import panel3d, wingmesh
 
 SMALL = dict(n_chord=8, n_span=4)
 NACA0006, NACA0012, NACA2412 = (6.0, 0.0, 0.4), (12.0, 0.0, 0.4), (12.0, 2.0, 0.4)
@@ -292,6 +292,14 @@ def test_broadcast_shapes_and_fields(rectangular):
     _, out = rectangular
     assert out.CL.shape == (4, 2) and out.span_load.shape == (4, 2, 10)
     assert out.y.shape == (4, 2, 10) and out.cp is None
+
+
+def test_an_empty_batch_gives_empty_fields():
+    # nothing to solve: the fields' shapes and dtypes from the core's, without running it
+    out = panel3d.coefficients(np.zeros((0, 3)) + 8.0, 3.0, 1.0, 10.0, n_chord=4, n_span=2,
+                               with_cp=True)
+    assert out.CL.shape == (0, 3) and out.CL.dtype == jnp.float32
+    assert out.span_load.shape == (0, 3, 2) and out.cp.shape == (0, 3, 2, 8)
 
 
 # --------------------------------------------------------------------------- inputs

@@ -18,7 +18,13 @@ from matplotlib.colors import to_rgba
 from mgap_jax import config as config_module
 from mgap_jax.core.grids import Grid
 from mgap_jax.report import plots
-from mgap_jax.runs.results import LevelRecord, RegionRecord, Result
+from mgap_jax.runs.records import LevelRecord, RegionRecord, Result
+
+
+class PLAIN:
+    """A problem with no figures of its own."""
+
+    figures = ()
 
 TABLE_XL = {0: "blue", 1: "cyan", 2: "yellow", 3: "red"}  # -h x1, +h x1, -h x2, +h x2
 
@@ -122,7 +128,7 @@ def check_png(path: Path) -> np.ndarray:
 @pytest.mark.parametrize(("n_levels", "n_runs"), [(1, 1), (2, 2), (3, 4)])
 def test_draw_all_writes_every_figure(tmp_path, n_levels, n_runs):
     result = make_result(n_levels, n_runs)
-    names = plots.draw_all(result, tmp_path, strict=True)
+    names = plots.draw_all(result, tmp_path, PLAIN, strict=True)
     assert names == ["success.png", "policy_change.png", "value.png", "policy.png", "visits.png"]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
     for name in names:
@@ -150,7 +156,7 @@ def test_three_dimensional_result(tmp_path):
             region(2, 1, 0, (0, 25, 0), (50, 75, 50), (12.5,) * 3, [3, 1], rng)]),
     ]
     result = synthetic(levels, 2, ndim=3)
-    names = plots.draw_all(result, tmp_path, strict=True)
+    names = plots.draw_all(result, tmp_path, PLAIN, strict=True)
     assert names == ["success.png", "policy_change.png", "visits.png"]
     for name in names:
         check_png(tmp_path / name)
@@ -167,14 +173,29 @@ def test_failing_figure_is_skipped_with_a_warning(tmp_path, monkeypatch):
     def broken(result, path):
         raise RuntimeError("boom")
 
-    for name in plots.figure_names(result):
-        monkeypatch.setitem(plots._DRAWERS, name, fake)
-    monkeypatch.setitem(plots._DRAWERS, "visits.png", broken)
+    for name in plots.figure_names(result, PLAIN):
+        monkeypatch.setitem(plots.GENERIC_FIGURES, name, fake)
+    monkeypatch.setitem(plots.GENERIC_FIGURES, "visits.png", broken)
     with pytest.warns(RuntimeWarning, match="visits.png"):
-        names = plots.draw_all(result, tmp_path)
+        names = plots.draw_all(result, tmp_path, PLAIN)
     assert "visits.png" not in names and "policy.png" in names
     with pytest.raises(RuntimeError, match="boom"):
-        plots.draw_all(result, tmp_path, strict=True)
+        plots.draw_all(result, tmp_path, PLAIN, strict=True)
+
+
+def test_a_problem_names_its_own_figures_and_an_unknown_one_is_refused(tmp_path):
+    result = make_result(2, 1)
+
+    class Airfoilish:
+        figures = ("airfoil_episode.png",)
+
+    class Unknown:
+        figures = ("mystery.png",)
+
+    assert plots.figure_names(result, Airfoilish)[-1] == "airfoil_episode.png"
+    assert "airfoil_episode.png" not in plots.figure_names(result, PLAIN)
+    with pytest.raises(ValueError, match=r"Unknown.figures: no drawer for \['mystery.png'\]"):
+        plots.figure_names(result, Unknown())
 
 
 # ------------------------------------------------------------------------------ history curves
@@ -341,8 +362,8 @@ def test_updraft_field_of_a_thermal_result(tmp_path, thermal_problem):
     ]
     result = synthetic(levels, 2, name="thermal")
     result.problem.update(problem.describe())
-    assert plots.figure_names(result)[-1] == "updraft_field.png"
-    plots.draw_updraft_field(result, tmp_path / "updraft_field.png")  # rebuilt from the config
+    assert plots.figure_names(result, problem)[-1] == "updraft_field.png"
+    plots.draw_updraft_field(result, tmp_path / "updraft_field.png", problem)
     picture = check_png(tmp_path / "updraft_field.png")
     # the diverging map shows both sink (blue) and updraft (red) somewhere
     rgb = picture[..., :3]
@@ -376,7 +397,7 @@ def test_updraft_field_of_a_three_dimensional_thermal_result(tmp_path, thermal_p
     ]
     result = synthetic(levels, 2, name="thermal", ndim=3, table=table)
     result.problem.update(problem.describe())
-    names = plots.draw_all(result, tmp_path, strict=True)
+    names = plots.draw_all(result, tmp_path, problem, strict=True)
     assert names == ["success.png", "policy_change.png", "visits.png", "updraft_field.png"]
     for name in names:
         check_png(tmp_path / name)

@@ -18,6 +18,7 @@ import pytest
 
 from mgap_jax.core import qlearning as ql
 from mgap_jax.core.grids import Grid
+from mgap_jax.core.learning import Hyper
 
 F = np.float32
 RTOL, ATOL = 1e-5, 1e-6
@@ -115,20 +116,19 @@ def param_values(region: Region, **overrides) -> dict:
     return values
 
 
-def params_of(values: dict) -> ql.LearnParams:
-    return ql.LearnParams(
-        **{
-            name: jnp.int32(value) if name == "max_steps" else jnp.float32(value)
-            for name, value in values.items()
-        }
-    )
+def params_of(values: dict) -> ql.GridParams:
+    """``GridParams`` from flat values: the rates go into its ``Hyper``."""
+    hyper = Hyper(**{name: jnp.float32(values[name]) for name in Hyper._fields})
+    rest = {name: jnp.int32(value) if name == "max_steps" else jnp.float32(value)
+            for name, value in values.items() if name not in Hyper._fields}
+    return ql.GridParams(hyper=hyper, **rest)
 
 
-def as_numpy(state: ql.LearnState) -> dict:
+def as_numpy(state: ql.GridState) -> dict:
     return {name: np.array(value) for name, value in state._asdict().items()}
 
 
-def fresh_state(region: Region, v: int | None = None, q=None) -> ql.LearnState:
+def fresh_state(region: Region, v: int | None = None, q=None) -> ql.GridState:
     state = ql.init_state(v or region.size, region.n_actions)
     if q is not None:
         state = state._replace(q=jnp.asarray(q, jnp.float32))
@@ -147,7 +147,7 @@ def linear_schedule(start, end, episodes, count):
     return (F(start) - F(end)) * frac + F(end)
 
 
-def reference(spec: ql.LearnSpec, region: Region, p: dict, state: dict, uniforms,
+def reference(spec: ql.GridSpec, region: Region, p: dict, state: dict, uniforms,
               start_uniforms, target):
     """Sequential Q-learning on ``region``; returns the final state and a log of the steps."""
     q = state["q"].astype(F).copy()
@@ -245,23 +245,23 @@ def random_numbers(seed, steps, episodes):
 
 CASES = {
     # name: (region, spec, parameter overrides, target, random initial Q)
-    "plane-sparse-random": (PLANE, ql.LearnSpec(reward="sparse"), {}, 10_000, False),
+    "plane-sparse-random": (PLANE, ql.GridSpec(reward="sparse"), {}, 10_000, False),
     "plane-gradient-eps0.3": (
-        PLANE, ql.LearnSpec(reward="gradient"), dict(epsilon_end=0.3), 10_000, True),
+        PLANE, ql.GridSpec(reward="gradient"), dict(epsilon_end=0.3), 10_000, True),
     "plane-thermal-anneal": (
-        PLANE, ql.LearnSpec(reward="thermal", epsilon_episodes=30, gamma_episodes=20),
+        PLANE, ql.GridSpec(reward="thermal", epsilon_episodes=30, gamma_episodes=20),
         dict(epsilon_end=0.1, gamma_start=0.0), 10_000, False),
     "chain-gradient-anneal": (
-        CHAIN, ql.LearnSpec(reward="gradient", epsilon_episodes=25),
+        CHAIN, ql.GridSpec(reward="gradient", epsilon_episodes=25),
         dict(epsilon_start=0.9, epsilon_end=0.0), 40, False),
     "chain-thermal-eps0.3": (
-        CHAIN, ql.LearnSpec(reward="thermal"), dict(epsilon_end=0.3), 10_000, True),
+        CHAIN, ql.GridSpec(reward="thermal"), dict(epsilon_end=0.3), 10_000, True),
     "cube-sparse-eps0.3": (
-        CUBE, ql.LearnSpec(reward="sparse"), dict(epsilon_end=0.3), 10_000, True),
+        CUBE, ql.GridSpec(reward="sparse"), dict(epsilon_end=0.3), 10_000, True),
     "cube-gradient-anneal": (
-        CUBE, ql.LearnSpec(reward="gradient", epsilon_episodes=20, gamma_episodes=10),
+        CUBE, ql.GridSpec(reward="gradient", epsilon_episodes=20, gamma_episodes=10),
         dict(epsilon_end=0.1, gamma_start=0.2, gamma_end=0.9), 10_000, False),
-    "cube-thermal-random": (CUBE, ql.LearnSpec(reward="thermal"), {}, 10_000, False),
+    "cube-thermal-random": (CUBE, ql.GridSpec(reward="thermal"), {}, 10_000, False),
 }
 STEPS, START_UNIFORMS = 2500, 400
 
@@ -309,7 +309,7 @@ def test_run_steps_matches_reference(name):
 
 def test_step_by_step_trajectory():
     """One step a call: the position and the action values agree after every single step."""
-    region, spec = PLANE, ql.LearnSpec(reward="gradient")
+    region, spec = PLANE, ql.GridSpec(reward="gradient")
     p = param_values(region, epsilon_end=0.3)
     uniforms, start_uniforms = random_numbers(42, 300, 100)
     tables, params = tables_of(region), params_of(p)
@@ -334,7 +334,7 @@ def test_step_by_step_trajectory():
 
 
 def block_numbers(key, spec, chunks):
-    start_uniforms = ql.block_uniforms(key, spec.block_episodes)
+    start_uniforms = ql.start_uniforms(key, spec.block_episodes)
     uniforms = jnp.concatenate([ql.chunk_uniforms(key, c, spec.chunk) for c in range(chunks)])
     return uniforms, start_uniforms
 
@@ -345,13 +345,13 @@ def test_chunk_uniforms_are_24_bit_and_distinct():
     assert a.dtype == np.float32 and (a >= 0).all() and (a < 1).all()
     np.testing.assert_array_equal(a * 2**24, np.round(a * 2**24))
     assert not np.array_equal(a, b)
-    assert not np.array_equal(np.asarray(ql.block_uniforms(key, 256)), a)
+    assert not np.array_equal(np.asarray(ql.start_uniforms(key, 256)), a)
 
 
 # --------------------------------------------------------------------------- learn_batch
 
 # One spec and one padded size for all batch tests, so that they share compilations.
-BATCH_SPEC = ql.LearnSpec(reward="gradient", epsilon_episodes=10, block_episodes=32, chunk=64)
+BATCH_SPEC = ql.GridSpec(reward="gradient", epsilon_episodes=10, block_episodes=32, chunk=64)
 SEEDS = 8
 
 
@@ -370,12 +370,12 @@ def batch_inputs(regions, values, keys, targets, states):
     return tables, params, grid(states), keys, jnp.asarray(np.array(targets, np.int32))
 
 
-def item_of(batch_state: ql.LearnState, b: int, r: int) -> dict:
+def item_of(batch_state: ql.GridState, b: int, r: int) -> dict:
     return {name: np.array(value)[b, r] for name, value in batch_state._asdict().items()}
 
 
-def as_state(item: dict) -> ql.LearnState:
-    return ql.LearnState(**{name: jnp.asarray(value) for name, value in item.items()})
+def as_state(item: dict) -> ql.GridState:
+    return ql.GridState(**{name: jnp.asarray(value) for name, value in item.items()})
 
 
 def seed_values(b):
@@ -414,7 +414,7 @@ def test_batch_of_seeds_equals_each_seed_alone(seed_batch):
 def test_item_whose_target_is_met_does_not_change(seed_batch):
     keys, targets, before = seed_batch
     # private copies: the state is donated, and must not alias the fixture's arrays
-    state = ql.LearnState(**{name: jnp.array(np.array(value)) for name, value in before.items()})
+    state = ql.GridState(**{name: jnp.array(np.array(value)) for name, value in before.items()})
     more = [[t[0] + 5 * (b % 2)] for b, t in enumerate(targets)]  # even seeds: already met
     keys = jax.random.split(jax.random.key(99), SEEDS).reshape(SEEDS, 1)
     values = [[seed_values(b)] for b in range(SEEDS)]
@@ -497,7 +497,7 @@ def chain_region(n, goal_vertex) -> Region:
 
 
 def run_chain(region, reward, p, q0, uniforms, start_uniforms, target=100):
-    return as_numpy(run_steps(ql.LearnSpec(reward=reward), tables_of(region), params_of(p),
+    return as_numpy(run_steps(ql.GridSpec(reward=reward), tables_of(region), params_of(p),
                               fresh_state(region, q=q0), jnp.asarray(uniforms, jnp.float32),
                               jnp.asarray(start_uniforms, jnp.float32), jnp.int32(target)))
 

@@ -10,16 +10,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from mgap_jax.envs import pendulum
 
+from mgap_jax.core import learning
 from mgap_jax.core import quantized as qz
+from mgap_jax.envs import pendulum
 
 # ------------------------------------------------------------------------------------ regions
 
 
 def test_region_contains_support_and_bounds():
-    band = qz.Region.strip((23.3, 1.0), 0.0, 20.0)
-    box = qz.Region.box((-12.0, -10.0), (12.0, 10.0))
+    band = qz.Polyhedron.strip((23.3, 1.0), 0.0, 20.0)
+    box = qz.Polyhedron.box((-12.0, -10.0), (12.0, 10.0))
     region = band.intersect(box)
     points = np.array(
         [[0.0, 0.0], [0.5, 8.0], [0.5, 9.0], [1.0, -4.0], [-1.3, 10.0], [13.0, -290.0]]
@@ -36,18 +37,18 @@ def test_region_contains_support_and_bounds():
     with pytest.raises(ValueError, match="unbounded"):
         band.bounds()
     with pytest.raises(ValueError, match="empty"):
-        qz.Region.box((0.0, 0.0), (1.0, 1.0)).intersect(
-            qz.Region.strip((1.0, 0.0), 5.0, 1.0)
+        qz.Polyhedron.box((0.0, 0.0), (1.0, 1.0)).intersect(
+            qz.Polyhedron.strip((1.0, 0.0), 5.0, 1.0)
         ).bounds()
-    assert qz.Region.from_dict(region.to_dict()) == region
+    assert qz.Polyhedron.from_dict(region.to_dict()) == region
     assert region.describe(("theta", "theta_dot")) == (
         "|theta| <= 12 and |theta_dot| <= 10 and |theta_dot + 23.3 theta| <= 20"
     )
 
 
 def test_region_sample_lies_inside_and_fills_it():
-    region = qz.Region.strip((20.0, 1.0), 0.0, 8.6).intersect(
-        qz.Region.box((-12.0, -50.0), (12.0, 50.0))
+    region = qz.Polyhedron.strip((20.0, 1.0), 0.0, 8.6).intersect(
+        qz.Polyhedron.box((-12.0, -50.0), (12.0, 50.0))
     )
     u = np.random.default_rng(0).random((40000, 2))
     points = np.asarray(
@@ -66,8 +67,8 @@ def test_region_sample_lies_inside_and_fills_it():
     assert np.mean(sigma > 4.3) == pytest.approx(0.25, abs=0.02)
     with pytest.raises(ValueError, match="at most one other"):
         _ = (
-            qz.Region.strip((0.0, 1.0, 1.0), 0.0, 1.0)
-            .intersect(qz.Region.box((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)))
+            qz.Polyhedron.strip((0.0, 1.0, 1.0), 0.0, 1.0)
+            .intersect(qz.Polyhedron.box((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)))
             .sample(jnp.zeros(3))
         )
 
@@ -81,15 +82,15 @@ def walk_problem(max_steps=4):
     level = qz.Level(
         actions=(-1.0, 1.0),
         spacing=(1.0,),
-        goal=qz.Region.box((-0.5,), (0.5,)),
-        outer=qz.Region.box((-3.0,), (3.0,)),
+        goal=qz.Polyhedron.box((-0.5,), (0.5,)),
+        outer=qz.Polyhedron.box((-3.0,), (3.0,)),
     )
     return qz.QuantizedProblem(
         name="walk",
         step=lambda s, a: s + a,
         coordinates=lambda s: s,
         initial_state=lambda c: c,
-        extent=qz.Region.box((-5.0,), (5.0,)),
+        extent=qz.Polyhedron.box((-5.0,), (5.0,)),
         levels=(level,),
         max_steps=max_steps,
     )
@@ -97,7 +98,7 @@ def walk_problem(max_steps=4):
 
 def test_hand_made_transitions_update_q_as_computed_by_hand():
     problem = walk_problem()
-    settings = qz.LearningSettings(
+    settings = qz.QuantizedSettings(
         alpha=0.5, gamma=0.5, epsilon_start=1.0, epsilon_end=1.0, epsilon_episodes=0, episodes=3
     )
     assert problem.grids[0].shape == (7,)  # vertices -3..3: index = s + 3
@@ -107,12 +108,12 @@ def test_hand_made_transitions_update_q_as_computed_by_hand():
     starts[0, 0] = 5 / 6  # episode 1 starts at -3 + 6 u = 2
     starts[4, 0] = 0.1  # episode 2 at -2.4 (vertex -2)
     starts[5, 0] = 0.5  # episode 3 at 0
-    learner = qz.init_learner(problem, 0, settings.episodes)
+    learner = qz.init_state(problem, 0, settings.episodes)
     out = qz.run_steps(
         problem,
         0,
         settings,
-        qz.hyper(settings),
+        settings.hyper(),
         learner,
         jnp.asarray(uniforms),
         jnp.asarray(starts),
@@ -129,31 +130,52 @@ def test_hand_made_transitions_update_q_as_computed_by_hand():
     np.testing.assert_array_equal(np.asarray(out.visits), [0, 1, 0, 2, 2, 1, 0])
     np.testing.assert_array_equal(np.asarray(out.lengths), [4, 1, 0])
     np.testing.assert_allclose(np.asarray(out.returns), [1.0, -1.0, 0.0])
-    assert int(out.episode) == 2 and int(out.step) == 1 and int(out.steps) == 6
-    assert float(out.state[0]) == pytest.approx(1.0)
+    assert int(out.episodes) == 2 and int(out.step) == 1 and int(out.steps) == 6
+    assert float(out.system_state[0]) == pytest.approx(1.0)
 
 
 def test_greedy_takes_the_first_of_equal_values_and_stops_at_the_target():
     problem = walk_problem(max_steps=100)
-    settings = qz.LearningSettings(
+    settings = qz.QuantizedSettings(
         alpha=0.5, gamma=0.5, epsilon_start=0.0, epsilon_end=0.0, epsilon_episodes=0, episodes=1
     )
-    learner = qz.init_learner(problem, 0, 1)
+    learner = qz.init_state(problem, 0, 1)
     starts = np.full((10, 1), 0.5, np.float32)  # start at 0
     out = qz.run_steps(
-        problem, 0, settings, qz.hyper(settings), learner, jnp.full((10,), 0.5), jnp.asarray(starts)
+        problem, 0, settings, settings.hyper(), learner, jnp.full((10,), 0.5), jnp.asarray(starts)
     )
     # Always action 0 (-1): 0 -> -1 -> -2 -> -3 -> -4 (out): 4 steps, then nothing.
-    assert int(out.episode) == 1 and int(out.steps) == 4
+    assert int(out.episodes) == 1 and int(out.steps) == 4
     np.testing.assert_array_equal(np.asarray(out.lengths), [4])
     np.testing.assert_array_equal(np.asarray(out.visits), [1, 1, 1, 1, 0, 0, 0])
 
 
-def test_epsilon_is_annealed_linearly_per_episode():
-    settings = qz.LearningSettings(epsilon_start=1.0, epsilon_end=0.2, epsilon_episodes=100)
-    params = qz.hyper(settings)
-    values = [float(qz.epsilon_at(settings, params, e)) for e in (0, 50, 100, 500)]
-    np.testing.assert_allclose(values, [1.0, 0.6, 0.2, 0.2], rtol=1e-6)
+def test_epsilon_is_annealed_linearly_per_episode_and_gamma_is_constant():
+    settings = qz.QuantizedSettings(epsilon_start=1.0, epsilon_end=0.2, epsilon_episodes=100)
+    params = settings.hyper()
+    values = [learning.exploration(settings.schedule, params, jnp.int32(e))
+              for e in (0, 50, 100, 500)]
+    np.testing.assert_allclose([float(v[0]) for v in values], [1.0, 0.6, 0.2, 0.2], rtol=1e-6)
+    assert {float(v[1]) for v in values} == {float(np.float32(settings.gamma))}
+
+
+def test_the_learner_is_a_tabular_learner_and_learns_to_a_target():
+    problem = walk_problem(max_steps=5)
+    settings = qz.QuantizedSettings(episodes=6, epsilon_episodes=6, block_steps=8)
+    learner = qz.QuantizedLearner(problem, 0, settings)
+    assert isinstance(learner, learning.TabularLearner) and learner.n_actions == 2
+    keys = qz.run_keys([3, 4])
+    whole = learner.learn(settings.hyper(2), learner.init_state(2), keys)
+    assert isinstance(whole, learning.LearnerState)
+    np.testing.assert_array_equal(np.asarray(whole.episodes), [6, 6])
+    part = learner.learn(settings.hyper(2), learner.init_state(2), keys, jnp.int32(2))
+    np.testing.assert_array_equal(np.asarray(part.episodes), [2, 2])
+    assert (np.asarray(part.lengths)[:, 2:] == 0).all()
+    # the first two episodes are those of the whole level, decision for decision
+    np.testing.assert_array_equal(np.asarray(part.lengths)[:, :2],
+                                  np.asarray(whole.lengths)[:, :2])
+    np.testing.assert_array_equal(np.asarray(learner.greedy_policy(whole.q)),
+                                  np.argmax(np.asarray(whole.q), axis=-1))
 
 
 # -------------------------------------------------------- the pendulum against a NumPy reference
@@ -246,7 +268,7 @@ def reference_learning(level, q, uniforms, starts, alpha, gamma, epsilon, episod
 @pytest.mark.parametrize("level", [0, 1])
 def test_pendulum_learning_matches_a_numpy_reference(x64, level):
     problem = pendulum.build({"name": "pendulum"})
-    settings = qz.LearningSettings(
+    settings = qz.QuantizedSettings(
         epsilon_start=0.6, epsilon_end=0.6, epsilon_episodes=0, episodes=40, alpha=0.3, gamma=0.7
     )
     rng = np.random.default_rng(level)
@@ -254,12 +276,12 @@ def test_pendulum_learning_matches_a_numpy_reference(x64, level):
     uniforms, starts = rng.random(steps), rng.random((steps, 2))
     grid = problem.grids[level]
     q0 = rng.normal(0.0, 0.01, (grid.size, 2))
-    learner = qz.init_learner(problem, level, settings.episodes, q=q0)
+    learner = qz.init_state(problem, level, settings.episodes, q=q0)
     out = qz.run_steps(
         problem,
         level,
         settings,
-        qz.hyper(settings),
+        settings.hyper(),
         learner,
         jnp.asarray(uniforms),
         jnp.asarray(starts),
@@ -267,7 +289,7 @@ def test_pendulum_learning_matches_a_numpy_reference(x64, level):
     q, visits, lengths = reference_learning(
         level, q0, uniforms, starts, settings.alpha, settings.gamma, 0.6, settings.episodes
     )
-    assert len(lengths) >= 5 and int(out.episode) == len(lengths)
+    assert len(lengths) >= 5 and int(out.episodes) == len(lengths)
     np.testing.assert_array_equal(np.asarray(out.lengths)[: len(lengths)], lengths)
     np.testing.assert_array_equal(np.asarray(out.visits), visits)
     np.testing.assert_allclose(np.asarray(out.q), q, rtol=0, atol=1e-10)
@@ -277,7 +299,7 @@ def test_pendulum_learning_matches_a_numpy_reference(x64, level):
 # -------------------------------------------------------------------------- batches of seeds
 
 
-TINY = qz.LearningSettings(episodes=12, epsilon_episodes=12, block_steps=512)
+TINY = qz.QuantizedSettings(episodes=12, epsilon_episodes=12, block_steps=512)
 
 
 @pytest.fixture(scope="module")
@@ -288,9 +310,9 @@ def case1():
 @pytest.mark.slow  # about 6 s on 2 cores
 def test_a_batch_of_seeds_is_one_compiled_call_and_reproducible(case1):
     before = qz._learn_batch._cache_size()
-    first = qz.learn_level(case1, 0, qz.run_keys([0, 1, 2]), TINY)
+    first = qz.learn_quantized_level(case1, 0, qz.run_keys([0, 1, 2]), TINY)
     assert qz._learn_batch._cache_size() == before + 1
-    again = qz.learn_level(case1, 0, qz.run_keys([0, 1, 2]), TINY)
+    again = qz.learn_quantized_level(case1, 0, qz.run_keys([0, 1, 2]), TINY)
     assert qz._learn_batch._cache_size() == before + 1
     np.testing.assert_array_equal(first.q, again.q)
     np.testing.assert_array_equal(first.episode_lengths, again.episode_lengths)
@@ -298,9 +320,9 @@ def test_a_batch_of_seeds_is_one_compiled_call_and_reproducible(case1):
     assert np.all(first.episode_lengths > 0) and np.all(first.steps == first.episode_lengths.sum(1))
     assert not np.array_equal(first.q[0], first.q[1])
     assert not np.array_equal(first.episode_lengths[1], first.episode_lengths[2])
-    alone = qz.learn_level(case1, 0, qz.run_keys([1]), TINY)
+    alone = qz.learn_quantized_level(case1, 0, qz.run_keys([1]), TINY)
     np.testing.assert_array_equal(alone.q[0], first.q[1])
-    vmapped = qz.learn_level(
+    vmapped = qz.learn_quantized_level(
         case1, 0, qz.run_keys([0, 1, 2]), dataclasses.replace(TINY, runs_in_parallel=3)
     )
     np.testing.assert_array_equal(vmapped.q, first.q)
@@ -310,7 +332,7 @@ def test_a_batch_of_seeds_is_one_compiled_call_and_reproducible(case1):
 @pytest.mark.slow  # about 10 s on 2 cores
 def test_learn_all_levels_with_carry_over_and_save_load(tmp_path):
     problem = pendulum.build({"name": "pendulum"})
-    settings = qz.LearningSettings(episodes=8, epsilon_episodes=8, block_steps=256)
+    settings = qz.QuantizedSettings(episodes=8, epsilon_episodes=8, block_steps=256)
     levels = []
     result = qz.learn(problem, [4, 5], settings, progress=levels.append)
     assert [record.index for record in levels] == [0, 1, 2]
@@ -344,7 +366,7 @@ def test_carry_over_copies_the_nearest_coarse_vertex():
     coarse = problem.grids[0]
     rng = np.random.default_rng(2)
     q = rng.normal(size=(1, coarse.size, 2))
-    fine_q = qz.carry_over(problem, 1, q)
+    fine_q = qz.carry_over_nearest(problem, 1, q)
     fine = problem.grids[1]
     assert fine_q.shape == (1, fine.size, 2)
     points = fine.vertices()
@@ -372,7 +394,7 @@ def test_max_abs_after_ignores_the_first_seconds():
 
 
 def test_float64_when_x64_is_on(x64, case1):
-    out = qz.learn_level(case1, 0, qz.run_keys([0]), TINY)
+    out = qz.learn_quantized_level(case1, 0, qz.run_keys([0]), TINY)
     assert out.q.dtype == np.float64 and out.episode_returns.dtype == np.float64
     trajectory = qz.simulate(case1, [out.q], pendulum.table_ix_state(), 1.0)
     assert trajectory.series["theta"].dtype == np.float64
@@ -382,7 +404,7 @@ def test_float64_when_x64_is_on(x64, case1):
 @pytest.mark.long  # 8 seeds of 5,000 episodes a level and 300 s simulations
 def test_acceptance_median_controllers_balance_for_300_s():
     """Issue 5 acceptance: 8 seeds, 5000 episodes a level, Table VIII's alpha and gamma."""
-    settings = qz.LearningSettings()
+    settings = qz.QuantizedSettings()
     start = pendulum.table_ix_state()
     aag = pendulum.build({"name": "pendulum"})
     trajectory = qz.simulate(aag, qz.learn(aag, range(8), settings), start, 300.0)

@@ -13,7 +13,8 @@ from mgap_jax.config import ConfigError
 from mgap_jax.core import controller as controller_module
 from mgap_jax.core import policy as pc
 from mgap_jax.core.grids import Grid
-from mgap_jax.core.qlearning import RegionTables, uniform_index
+from mgap_jax.core.learning import uniform_index
+from mgap_jax.core.qlearning import RegionTables
 from mgap_jax.runs import driver, presets
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgap_jax import cli
+from mgap_jax import atomic, cli
 from mgap_jax.config import ConfigError
 from mgap_jax.core import regions
 from mgap_jax.runs import driver, results, sweep
@@ -274,7 +274,7 @@ def test_a_later_level_over_the_ceiling_stops_the_run_and_keeps_what_was_learned
 
 
 def test_a_rerun_removes_the_staging_that_killed_writers_left(tmp_path):
-    host = results._HOST
+    host = atomic.staging_prefix("x")[3:].rsplit("-", 1)[0]  # .x.HOST-PID.
     dead = _dead_pid()
     alive = os.getppid()
     stale = [tmp_path / f".run.{host}-{dead}.abcdefgh",
@@ -291,7 +291,7 @@ def test_a_rerun_removes_the_staging_that_killed_writers_left(tmp_path):
     target = tmp_path / "run"
     target.mkdir()
     (target / "old.txt").write_text("old")
-    results.write_atomically(target, lambda s: (s / "new.txt").write_text("new"), force=True)
+    atomic.write_atomically(target, lambda s: (s / "new.txt").write_text("new"), force=True)
     assert [p.name for p in target.iterdir()] == ["new.txt"]
     assert not any(p.exists() for p in stale)
     assert all(p.is_dir() for p in kept)
@@ -302,7 +302,7 @@ def test_a_rerun_removes_the_staging_that_killed_writers_left(tmp_path):
     (old / "previous").mkdir(parents=True)
     (old / "previous" / "summary.json").write_text("previous run")
     with pytest.raises(FileExistsError, match="exists and is not empty"):
-        results.write_atomically(lost, lambda s: None)
+        atomic.write_atomically(lost, lambda s: None)
     assert (lost / "summary.json").read_text() == "previous run" and not old.exists()
 
     # a sweep's temporary files of its own files
@@ -312,7 +312,7 @@ def test_a_rerun_removes_the_staging_that_killed_writers_left(tmp_path):
     leftover.write_text("{")
     mine = groups / f".0000.json.{host}-{alive}.abcdefgh.tmp"
     mine.write_text("{")
-    sweep._write_json(groups / "0000.json", {"rows": []})
+    atomic.write_json_atomically(groups / "0000.json", {"rows": []})
     assert not leftover.exists() and mine.exists()
 
 
@@ -332,9 +332,9 @@ def test_written_files_follow_the_umask(tmp_path, mask):
             os.replace(name, staging / "arrays.npz")
             (staging / "figures").mkdir()
 
-        target = results.write_atomically(tmp_path / "run", fill)
-        results.write_atomically(target, fill, force=True)  # a replacement too
-        sweep._write_json(tmp_path / "sweep" / "sweep.json", {"a": 1})
+        target = atomic.write_atomically(tmp_path / "run", fill)
+        atomic.write_atomically(target, fill, force=True)  # a replacement too
+        atomic.write_json_atomically(tmp_path / "sweep" / "sweep.json", {"a": 1})
     finally:
         os.umask(previous)
 

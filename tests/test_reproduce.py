@@ -1,12 +1,27 @@
-"""`mgap reproduce`: the case table covers SPEC-RESULTS; report rows and verdicts; resuming."""
+"""`mgap reproduce`: the case table covers SPEC-RESULTS, whose rows read reference.py; report rows
+and verdicts; resuming."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import subprocess
+import sys
 
 import pytest
 
-from mgap_jax.reproduction import reference, reproduce
+from mgap_jax.reproduction import (
+    budgets,
+    cases,
+    command,
+    comparison,
+    reasons,
+    reference,
+    report,
+    reproduce,
+    rules,
+    spec,
+)
 from mgap_jax.runs import presets
 
 
@@ -44,37 +59,37 @@ def _row(rows, label):
 
 
 def test_every_spec_results_row_is_answered_by_a_case_with_a_check():
-    keys = [row.key for row in reproduce.SPEC_ROWS]
+    keys = [row.key for row in spec.SPEC_ROWS]
     assert len(keys) == len(set(keys)) == 34
     answered = {}
-    for case in reproduce.CASES:
-        assert case.chapter in reproduce.CHAPTERS
+    for case in cases.CASES:
+        assert case.chapter in cases.CHAPTERS
         for check in case.checks:
             row = check.row or (case.rows[0] if case.rows else None)
             if row is not None:  # cases without a row are run for completeness
                 assert row in case.rows, (case.name, check.label)
                 answered.setdefault(row, []).append(case.name)
-            assert check.rule in reproduce.RULES
-            assert all(k in reproduce.REASONS for k in (check.reason or "").split("+") if k)
+            assert check.rule in rules.RULES
+            assert all(k in reasons.REASONS for k in (check.reason or "").split("+") if k)
             if check.ref is None:
                 assert check.claim, (case.name, check.label)
             else:  # the dissertation's value comes from reference.py
-                assert reproduce.dissertation_value(case, check) is not None
+                assert comparison.dissertation_value(case, check) is not None
     assert sorted(answered) == sorted(keys)
-    assert [c.name for c in reproduce.select(["all"])] == [c.name for c in reproduce.CASES]
+    assert [c.name for c in cases.select(["all"])] == [c.name for c in cases.CASES]
 
 
 def test_every_preset_is_a_case_or_an_alias_of_one():
-    run = {case.preset for case in reproduce.CASES if case.preset}
-    assert set(presets.names()) == run | set(reproduce.ALIASES)
-    assert set(reproduce.ALIASES.values()) <= run
-    names = [case.name for case in reproduce.CASES]
+    run = {case.preset for case in cases.CASES if case.preset}
+    assert set(presets.names()) == run | set(cases.ALIASES)
+    assert set(cases.ALIASES.values()) <= run
+    names = [case.name for case in cases.CASES]
     assert len(names) == len(set(names))
 
 
 def test_the_report_of_a_learning_run_lines_its_figures_up_with_the_dissertation():
-    case = reproduce.case_named("thermal-2d")
-    rows = reproduce.case_rows(case, _thermal_record())
+    case = cases.case_named("thermal-2d")
+    rows = comparison.case_rows(case, _thermal_record())
     assert _row(rows, "multi-resolution states") == ("2539", "3337", "one value", "different",
                                                      "one-thermal")
     assert _row(rows, "single-resolution states") == ("251001", "251001", "one value", "within",
@@ -87,7 +102,7 @@ def test_the_report_of_a_learning_run_lines_its_figures_up_with_the_dissertation
     recorded = [r for r in rows if r["verdict"] == "recorded"]
     assert [r["label"] for r in recorded] == ["final success (multi-resolution controller)"]
     # the regions are the one-thermal MGAP case's (X.C.1.c), matched box by box
-    rows = reproduce.case_rows(reproduce.case_named("thermal-2d-mgap"), _thermal_record())
+    rows = comparison.case_rows(cases.case_named("thermal-2d-mgap"), _thermal_record())
     assert _row(rows, "level 2 regions") == (
         "0-200 x 500-700", "0-200 x 500-700", "the same for every seed (1 of 1 matched (IoU "
         "1.00); 0 of ours unmatched, 0 larger than a coarse cell)", "within", None)
@@ -96,12 +111,12 @@ def test_the_report_of_a_learning_run_lines_its_figures_up_with_the_dissertation
     for run in record["summary"]["runs"]:
         run["levels"][2]["rois"][0]["upper"] = [300.0, 640.0]  # IoU 100 / 260
     record["summary"]["levels"] = record["summary"]["runs"][0]["levels"]
-    rows = reproduce.case_rows(reproduce.case_named("thermal-2d-mgap"), record)
+    rows = comparison.case_rows(cases.case_named("thermal-2d-mgap"), record)
     assert _row(rows, "level 3 regions")[3] == "different"
 
 
 def test_verdict_rules_at_their_edges():
-    judge = reproduce.judge
+    judge = rules.judge
     assert judge("fewer", 1600, [1200, 1200]) == "within"  # within 25 %
     assert judge("fewer", 1600, [800, 1000]) == "better"
     assert judge("fewer", 1600, [2400, 2600]) == "different"
@@ -136,7 +151,7 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
                                             ("0000011", 1.0e-6)])]
     noisy = {"case": "ch4-quadratic-noisy", "kind": "fit", "preset": None, "seeds": 3,
              "quick": False, "summary": {"kind": "fit", "runs": fit_runs}, "wall_seconds": 2.0}
-    rows = reproduce.case_rows(reproduce.case_named("ch4-quadratic-noisy"), noisy)
+    rows = comparison.case_rows(cases.case_named("ch4-quadratic-noisy"), noisy)
     assert _row(rows, "bit string") == ("0000010", "0000010 (2 of 3)", "0000011", "within", None)
     assert _row(rows, "fitness (MSE)") == ("1.34e-26", "1e-06", "9e-07 to 1.1e-06", "different",
                                            "printed")
@@ -149,7 +164,7 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
     pendulum = {"case": "pendulum-aag", "kind": "dynamic", "preset": "pendulum-aag", "seeds": 3,
                 "quick": False, "wall_seconds": 5.0, "extra": {},
                 "summary": {"runs": runs, "episodes_per_level": 5000, "levels": [{}, {}, {}]}}
-    rows = reproduce.case_rows(reproduce.case_named("pendulum-aag"), pendulum)
+    rows = comparison.case_rows(cases.case_named("pendulum-aag"), pendulum)
     # one of three fell: a bound needs 7 of 8 (here 3 of 3) seeds
     assert _row(rows, "max |theta| after 5 s of 300 s (deg)") == (
         "<= 0.3", "0.25", "0.2 to fell (2 of 3 seeds keep it)", "different", "pendulum")
@@ -157,24 +172,24 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
         "<= 0.5", "0.6", "0.4 to fell (1 of 3 seeds keep it)", "different", "pendulum")
     assert _row(rows, "runs that fell within 300 s") == ("<= 0", "1", "one value", "different",
                                                          "pendulum")
-    text = reproduce.markdown(reproduce.report({"pendulum-aag": pendulum},
-                                               [reproduce.case_named("pendulum-aag")], {}))
+    text = report.markdown(report.report({"pendulum-aag": pendulum},
+                                         [cases.case_named("pendulum-aag")], {}))
     assert "| max \\|theta\\| after 5 s of 300 s (deg) | <= 0.3 | 0.25 | 0.2 to fell (2 of 3 " \
         "seeds keep it) | different | The pendulum's" in text
 
     variants = [{"name": h, "non_goal_states": n} for h, n in
-                zip(reproduce._SPACINGS, (3379, 530, 150, 45), strict=True)]
+                zip(cases.SPACINGS, (3379, 530, 150, 45), strict=True)]
     schedules = ["100 % exploration", "anneal epsilon", "anneal epsilon and gamma"]
     results = [{"problem": h, "learning": learning, "final_success": [1.0, 0.98],
                 "episodes_to_90": [200, 200],
                 "episodes_to_95": [{"anneal epsilon": 400}.get(learning, 2000), 600]}
-               for h in reproduce._SPACINGS for learning in schedules]
+               for h in cases.SPACINGS for learning in schedules]
     study = {"case": "airfoil-spacing", "kind": "study", "preset": "airfoil-spacing", "seeds": 2,
              "quick": False, "wall_seconds": 9.0,
              "summary": {"budget_episodes": 5000, "problem_variants": variants,
                          "learning_variants": [{"name": n} for n in schedules],
                          "results": results, "series": []}}
-    rows = reproduce.case_rows(reproduce.case_named("airfoil-spacing"), study)
+    rows = comparison.case_rows(cases.case_named("airfoil-spacing"), study)
     assert _row(rows, "non-goal states, h = 0.50") == ("153", "150", "one value", "within", None)
     assert _row(rows, "annealed epsilon, h = 1.00: episodes to 95 % success") == (
         "200", "500", "400 to 600", "different", "goal-region")
@@ -185,18 +200,18 @@ def test_the_report_of_fits_studies_and_pendulum_runs():
         "anneal epsilon", "anneal epsilon", "medians over the seeds", "within", None)
     for row in results:  # every schedule at its first pause: a tie, which includes annealing
         row["episodes_to_95"] = [200, 200]
-    rows = reproduce.case_rows(reproduce.case_named("airfoil-spacing"), study)
+    rows = comparison.case_rows(cases.case_named("airfoil-spacing"), study)
     assert _row(rows, "the fastest exploration schedule")[1:4] == (
         "100 % exploration, anneal epsilon, anneal epsilon and gamma (tied)",
         "medians over the seeds", "different")  # a tie is no match
 
 
 def test_a_report_and_its_markdown_from_a_fixed_set_of_records():
-    cases = [reproduce.case_named("thermal-2d"), reproduce.case_named("thermal-2d-pc")]
+    chosen = [cases.case_named("thermal-2d"), cases.case_named("thermal-2d-pc")]
     records = {"thermal-2d": _thermal_record()}
-    data = reproduce.report(records, cases, {"arguments": {"chapters": ["ch10"], "seeds": 3,
-                                                           "quick": False}},
-                            failures={"thermal-2d-pc": "ValueError: boom"})
+    data = report.report(records, chosen, {"arguments": {"chapters": ["ch10"], "seeds": 3,
+                                                          "quick": False}},
+                         failures={"thermal-2d-pc": "ValueError: boom"})
     first, second = data["cases"]
     assert first["verdicts"] == {"within": 5, "better": 0, "different": 2, "not comparable": 0}
     assert second["verdicts"] == {"within": 0, "better": 0, "different": 0, "not comparable": 0,
@@ -205,7 +220,7 @@ def test_a_report_and_its_markdown_from_a_fixed_set_of_records():
     assert rows["ch10/one-aag-pc"]["cases"][0]["case"] == "thermal-2d"
     assert rows["ch10/one-pc"]["cases"][0]["verdicts"] == {"not run": 2}
     assert "ch4/generations" not in rows  # only the chapters asked
-    text = reproduce.markdown(data)
+    text = report.markdown(data)
     assert "| episodes used | 1600 | 1400 | 1200 to 1800 | within |  |" in text
     assert "| multi-resolution states | 2539 | 3337 | one value | different | The single " \
         "thermal" in text
@@ -240,25 +255,25 @@ def _timeless(data):
 
 
 def test_an_interrupted_reproduction_reruns_only_the_unfinished_cases(tmp_path):
-    cases = [reproduce.case_named(n) for n in ("thermal-2d-pc", "thermal-2d-multi-pc",
-                                               "thermal-2d")]
+    chosen = [cases.case_named(n) for n in ("thermal-2d-pc", "thermal-2d-multi-pc",
+                                            "thermal-2d")]
     whole = reproduce.reproduce(["ch10"], 2, tmp_path / "whole", runner=_cheap_runner([]),
-                                cases=cases)
+                                cases=chosen)
     calls = []
     out = tmp_path / "r"
     with pytest.raises(_Interrupt):
         reproduce.reproduce(["ch10"], 2, out, runner=_cheap_runner(calls, "thermal-2d-multi-pc"),
-                            cases=cases)
+                            cases=chosen)
     assert calls == ["thermal-2d-pc", "thermal-2d-multi-pc"]
     assert sorted(p.name for p in (out / "cases").iterdir()) == ["thermal-2d-pc"]  # no debris
     assert not (out / "report.md").exists()
     calls.clear()
-    resumed = reproduce.reproduce(["ch10"], 2, out, runner=_cheap_runner(calls), cases=cases)
+    resumed = reproduce.reproduce(["ch10"], 2, out, runner=_cheap_runner(calls), cases=chosen)
     assert calls == ["thermal-2d-multi-pc", "thermal-2d"]
     assert _timeless(resumed) == _timeless(whole)
     assert resumed["cases"][0]["images"] == ["cases/thermal-2d-pc/figure.png"]
     calls.clear()
-    again = reproduce.reproduce(["ch10"], 2, out, runner=_cheap_runner(calls), cases=cases)
+    again = reproduce.reproduce(["ch10"], 2, out, runner=_cheap_runner(calls), cases=chosen)
     assert calls == []  # everything finished: nothing is run again
     assert _timeless(again) == _timeless(whole)
     assert json.loads((out / "report.json").read_text())["verdicts"] == whole["verdicts"]
@@ -266,38 +281,53 @@ def test_an_interrupted_reproduction_reruns_only_the_unfinished_cases(tmp_path):
 
 def test_bad_input_is_one_line_with_status_2_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "r"
-    assert reproduce.main(["ch5", "--out", str(out)]) == 2
+    assert command.main(["ch5", "--out", str(out)]) == 2
     assert capsys.readouterr().err.strip() == ("mgap: error: chapter: expected all or one of "
                                                "ch4, ch7, ch8, ch9, ch10, got 'ch5'")
-    assert reproduce.main(["ch7", "--seeds", "0", "--out", str(out)]) == 2
+    assert command.main(["ch7", "--seeds", "0", "--out", str(out)]) == 2
     assert "--seeds: expected a positive number" in capsys.readouterr().err
     assert not out.exists()
     out.mkdir()
     (out / "reproduce.json").write_text(json.dumps(
-        {"spec": reproduce._spec(["ch7"], 8, False)}))
-    assert reproduce.main(["ch8", "--seeds", "8", "--out", str(out), "--quiet"]) == 2
+        {"spec": reproduce.asked(["ch7"], 8, False)}))
+    assert command.main(["ch8", "--seeds", "8", "--out", str(out), "--quiet"]) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "holds a different reproduction (ch7, 8 seeds)" in error
     assert sorted(p.name for p in out.iterdir()) == ["reproduce.json"]
     other = tmp_path / "other"
     other.mkdir()
     (other / "notes.txt").write_text("x")
-    assert reproduce.main(["ch7", "--out", str(other)]) == 2
+    assert command.main(["ch7", "--out", str(other)]) == 2
     assert "is not a reproduction directory" in capsys.readouterr().err
 
 
 def test_quick_configurations_cut_the_budgets_and_keep_the_preset():
-    case = reproduce.case_named("pendulum-aag")
-    config = reproduce.case_config(case, 2, quick=True)
-    assert config.run.seeds == 2 and config.budget.episodes == reproduce.QUICK_EPISODES == 600
+    case = cases.case_named("pendulum-aag")
+    config = budgets.case_config(case, 2, quick=True)
+    assert config.run.seeds == 2 and config.budget.episodes == budgets.QUICK_EPISODES == 600
     assert config.learning.epsilon_episodes == 480  # annealed over 80 % of the budget
-    full = reproduce.case_config(case, 8)
+    full = budgets.case_config(case, 8)
     assert full.run.seeds == 8 and full.budget.episodes == 5000
     assert full.learning == presets.load("pendulum-aag").learning
-    q = reproduce.case_config(reproduce.case_named("airfoil-q-cl"), 2, quick=True)
+    q = budgets.case_config(cases.case_named("airfoil-q-cl"), 2, quick=True)
     assert q.run.q_snapshots == (200,) and q.pc.rollouts == 200
-    ga = reproduce.case_config(reproduce.case_named("wing-mgap"), 2, quick=True).ga
+    ga = budgets.case_config(cases.case_named("wing-mgap"), 2, quick=True).ga
     assert (ga.max_gene, ga.max_basis) == (3, 100)
-    assert reproduce.case_config(reproduce.case_named("wing-mgap"), 8).ga.max_gene == 6
+    assert budgets.case_config(cases.case_named("wing-mgap"), 8).ga.max_gene == 6
     assert reference.REFERENCES["wing-ga-pc"]["episodes_used"] == 800
     assert reference.REFERENCES["wing-ga-pc"]["episodes_allowed"] == 5000
+
+
+def test_the_command_is_registered_on_mgap_and_runs_on_its_own():
+    top = argparse.ArgumentParser(prog="mgap")
+    parser = command.add_parser(top.add_subparsers(dest="command"))
+    flags = {a.dest: a.option_strings for a in parser._actions}
+    assert flags == {"help": ["-h", "--help"], "chapters": [], "seeds": ["--seeds"],
+                     "out": ["--out"], "quick": ["--quick"], "no_figures": ["--no-figures"],
+                     "quiet": ["--quiet"]}
+    args = top.parse_args(["reproduce", "ch7", "--out", "d", "--quick"])
+    assert (args.chapters, args.out, args.quick, args.seeds) == (["ch7"], "d", True, None)
+    assert args.handler.__module__ == "mgap_jax.reproduction.command"
+    alone = subprocess.run([sys.executable, "-m", "mgap_jax.reproduction", "--help"],
+                           capture_output=True, text=True, check=True).stdout
+    assert alone == parser.format_help()  # python -m mgap_jax.reproduction: the same command

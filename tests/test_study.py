@@ -13,7 +13,8 @@ from mgap_jax.envs import PROBLEMS
 from mgap_jax import config as config_module
 from mgap_jax.config import ConfigError
 from mgap_jax.core.grids import Grid
-from mgap_jax.runs import driver, study
+from mgap_jax.report import documents
+from mgap_jax.runs import driver, rundir, study
 
 
 def _bowl(raw):
@@ -114,12 +115,14 @@ def test_a_series_moves_one_step_at_a_time_and_holds_at_the_goal():
 
 def test_saved_study_reloads_and_redraws(tmp_path):
     result = study.run(_study_config())
-    path = study.save(result, tmp_path / "s")
-    assert study.is_study(path)
-    data, saved = study.load(path)
+    path = rundir.save(result, tmp_path / "s", attach=documents.attach())
+    assert rundir.kind_of(path) == "study"
+    loaded = rundir.load(path)
+    data = loaded.summary
     assert data["kind"] == "study" and data["seeds"] == [5, 6]
     assert json.loads((path / "study.json").read_text())["results"][0]["learning"] == "random"
-    names = study.draw_all(data, saved, tmp_path / "again")
+    assert {"success_by_problem.png", "values.png", "report.md"} <= {p.name for p in path.iterdir()}
+    names = documents.redraw(loaded, tmp_path / "again")
     assert {"success_by_problem.png", "success_by_learning.png", "values.png"} <= set(names)
     again = config_module.from_dict(tomllib.loads((path / "config.toml").read_text()))
     assert again.study == result.config.study

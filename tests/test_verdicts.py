@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from mgap_jax.reproduction import reproduce, verdicts
-from mgap_jax.reproduction.verdicts import judge, judge_detail
+from mgap_jax.reproduction import cases, comparison, rules
+from mgap_jax.reproduction.rules import judge, judge_detail
 
 
 def test_a_median_far_from_the_value_is_not_within_however_wide_our_range():
@@ -42,7 +42,7 @@ def test_regions_are_matched_box_by_box():
     assert judge("regions", theirs, [extra], 0.5) == "different"
     small = [[[10.0, 17.5], [2.0, 3.0]], [[12.0, 12.4], [0.0, 0.4]]]  # within one cell
     assert judge("regions", theirs, [small], 0.5) == "within"
-    assert verdicts.box_iou([[0, 2], [0, 2]], [[1, 3], [0, 2]]) == pytest.approx(1 / 3)
+    assert rules.box_iou([[0, 2], [0, 2]], [[1, 3], [0, 2]]) == pytest.approx(1 / 3)
 
 
 def test_a_tie_is_no_match():
@@ -90,12 +90,35 @@ def test_the_refined_thermals_are_those_inside_our_finest_regions():
 
 
 def test_every_rule_prints_its_docstring_and_unknown_rules_are_refused():
-    assert set(reproduce.RULES) == set(verdicts.rule_names())
-    for name, text in reproduce.RULES.items():
+    texts = rules.rule_texts()
+    assert list(texts) == list(rules.RULES)  # the report lists them in the table's order
+    for name, text in texts.items():
         assert text and "\n" not in text, name
-    assert "7 of 8" in reproduce.RULES["at_most"]
-    with pytest.raises(ValueError, match="rule"):
+    assert "7 of 8" in texts["at_most"]
+    with pytest.raises(ValueError, match="rule: unknown rule 'nearly'"):
         judge("nearly", 1, [1])
+    with pytest.raises(ValueError, match="rule: unknown rule 'nearly'"):
+        judge_detail("nearly", 1, [1])
+
+
+@pytest.mark.parametrize("name", list(rules.RULES))
+def test_judge_chooses_each_rule_function_by_its_name(name, monkeypatch):
+    assert rules.RULES[name].__name__ == name  # the table names each rule's own function
+    calls = []
+
+    def spy(value, values, param=None):
+        calls.append((value, values, param))
+        return rules.Verdict("spied", name)
+
+    monkeypatch.setitem(rules.RULES, name, spy)
+    assert judge_detail(name, 7, (1, None), 0.5) == rules.Verdict("spied", name)
+    assert judge(name, 7, [2]) == "spied"
+    assert calls == [(7, [1, None], 0.5), (7, [2], None)]  # the values as a list
+
+
+def test_every_check_of_the_case_table_names_a_rule_of_the_table():
+    used = {check.rule for case in cases.CASES for check in case.checks}
+    assert used <= set(rules.RULES)
 
 
 def _airfoil_record(goal_states: int, vertices: int = 4131) -> dict:
@@ -113,14 +136,14 @@ def _airfoil_record(goal_states: int, vertices: int = 4131) -> dict:
 
 
 def test_a_better_figure_on_a_larger_goal_region_is_not_comparable():
-    case = reproduce.case_named("airfoil-q-cl")
-    rows = {r["label"]: r for r in reproduce.case_rows(case, _airfoil_record(3149))}
+    case = cases.case_named("airfoil-q-cl")
+    rows = {r["label"]: r for r in comparison.case_rows(case, _airfoil_record(3149))}
     row = rows["episodes to 90 % success"]
     assert row["verdict"] == "not comparable"  # 350 against 1600, but 76 % goal against 18 %
     assert "76 % here against 18 % there" in row["reason_text"]
     assert "76 %" in row["reason_text"].split("Not comparable")[1]  # the measured fact
     # the same figures on a goal region of the dissertation's size: better
-    rows = {r["label"]: r for r in reproduce.case_rows(case, _airfoil_record(800))}
+    rows = {r["label"]: r for r in comparison.case_rows(case, _airfoil_record(800))}
     assert rows["episodes to 90 % success"]["verdict"] == "better"
 
 
@@ -129,12 +152,12 @@ def test_reasons_quote_what_was_measured_and_chance_only_where_seeds_disagree():
              "parameters": 4} for s in range(3)]
     record = {"case": "ch4-quadratic-noisy", "kind": "fit", "preset": None, "seeds": 3,
               "quick": False, "summary": {"kind": "fit", "runs": runs}, "wall_seconds": 1.0}
-    rows = reproduce.case_rows(reproduce.case_named("ch4-quadratic-noisy"), record)
+    rows = comparison.case_rows(cases.case_named("ch4-quadratic-noisy"), record)
     (genome,) = [r for r in rows if r["label"] == "bit string"]
     assert genome["verdict"] == "different"
     assert "ga-ranked" in genome["reason"] and "ga-chance" not in genome["reason"]
     assert "all 3 the same" in genome["reason_text"]
     runs[1]["genome"] = "0000100"
-    rows = reproduce.case_rows(reproduce.case_named("ch4-quadratic-noisy"), record)
+    rows = comparison.case_rows(cases.case_named("ch4-quadratic-noisy"), record)
     (genome,) = [r for r in rows if r["label"] == "bit string"]
     assert "ga-chance" in genome["reason"] and "2 of 3" in genome["reason_text"]

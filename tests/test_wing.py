@@ -6,11 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from mgap_jax.envs import panel3d, wing
 
+import mgap_jax
 from mgap_jax import cli
 from mgap_jax.config import ConfigError
 from mgap_jax.core import grids
+from mgap_jax.envs import panel3d, wing
 from mgap_jax.runs import driver, presets, results
 
 COARSE = {"n_chord": 6, "n_span": 3}  # a cheap mesh for learning-problem tests
@@ -149,5 +150,5 @@ def test_a_small_wing_run_learns_the_goal(tmp_path):
         points = region.grid.vertices()
         goal = problem.goal_mask(problem.features(points), problem.goal_range(2, 0.5))
         np.testing.assert_array_equal(region.goal, goal)
-    path = results.save(result, tmp_path / "run")
+    path = mgap_jax.save(result, tmp_path / "run", problem=problem)
     assert (path / "wing_episode.png").is_file()

@@ -67,6 +67,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mgap_jax.core.learning import float_dtype
+
 N_FAMILIES = 8
 N_SIZES = 16
 N_GENOMES = N_FAMILIES * N_SIZES
@@ -610,10 +612,6 @@ def _nested_lsq_mse(phi, ys, widths):
 # --------------------------------------------------------------------------------------------
 
 
-def _default_float():
-    return jnp.asarray(0.0).dtype
-
-
 def _prepare(x, ys, multi: bool):
     x_np = np.asarray(x)
     ys_np = np.asarray(ys)
@@ -645,10 +643,10 @@ def _prepare(x, ys, multi: bool):
             kind = "NaN" if np.isnan(arr).any() else "infinite"
             raise ValueError(f"{name} contains {kind} values ({int(bad.sum())} non-finite)")
     dtypes = [a.dtype for a in (x_np, ys_np) if np.issubdtype(a.dtype, np.floating)]
-    dtype = np.result_type(*dtypes) if dtypes else _default_float()
+    dtype = np.result_type(*dtypes) if dtypes else float_dtype()
     dtype = jax.dtypes.canonicalize_dtype(dtype)  # float64 -> float32 without x64
     if not jnp.issubdtype(dtype, jnp.floating):
-        dtype = _default_float()
+        dtype = float_dtype()
     return jnp.asarray(x_np, dtype), jnp.asarray(ys_np, dtype)
 
 

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mgap_jax.core import policy as pc
-from mgap_jax.core.qlearning import uniform_index
+from mgap_jax.core.learning import epsilon_greedy, float_dtype, uniform_index
 
 
 class ControllerTables(NamedTuple):
@@ -141,8 +141,7 @@ def _random_action_success_batch(tables: ControllerTables, q, keys, max_steps, r
 
         def one(point, status, u):
             region, vertex = _locate(tables, point)
-            action = pc.epsilon_greedy_action(u, jnp.argmax(run_q[vertex]), random_actions,
-                                              n_actions)
+            action = epsilon_greedy(u, random_actions, jnp.argmax(run_q[vertex]), n_actions)
             moved, new_status = _move(tables, point, region, action)
             going = status == 0
             return jnp.where(going, moved, point), jnp.where(going, new_status, status)
@@ -177,7 +176,9 @@ class Controller:
                              f"got {source!r}")
         if source != "table" and any(r.q_approx is None for r in regions):
             raise ValueError("source: this run has no GA approximations (ga.enabled was off)")
-        dtype = dtype or (jnp.float64 if result.config.run.dtype == "float64" else jnp.float32)
+        # the run's dtype; a float64 run read back without 64-bit JAX becomes float32, as
+        # JAX would store it anyway
+        dtype = dtype or float_dtype(result.config.run.dtype, strict=False)
         offsets = np.cumsum([0] + [r.grid.size for r in regions])[:-1]
         terminal = []
         for region in regions:

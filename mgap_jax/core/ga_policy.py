@@ -54,6 +54,7 @@ import numpy as np
 from mgap_jax.config import Config, ConfigError
 from mgap_jax.core import basis, genetic
 from mgap_jax.core.grids import Grid
+from mgap_jax.core.learning import float_dtype
 
 
 @dataclass
@@ -224,7 +225,7 @@ class GAPolicy:
         n_runs, n_regions, n_vertices, n_actions = q.shape
         ga = self.config.ga
         policy = ga.fitness == "policy"
-        dtype = jnp.float64 if self.config.run.dtype == "float64" else jnp.float32
+        dtype = float_dtype(self.config.run.dtype, strict=False)
         q64 = np.asarray(q, np.float64)
         n_groups = len(self._groups)
         data, raws, usable = [], [], np.ones(n_groups, bool)

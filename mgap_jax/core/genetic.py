@@ -58,6 +58,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mgap_jax.core.learning import float_dtype
+
 FAMILY_BITS = 3
 SIZE_BITS = 4
 
@@ -239,7 +241,7 @@ def _clean(fitness: jax.Array) -> jax.Array:
     """Fitness with ``NaN`` read as ``+inf`` (infeasible)."""
     fitness = jnp.asarray(fitness)
     if not jnp.issubdtype(fitness.dtype, jnp.floating):
-        fitness = fitness.astype(jnp.result_type(float))
+        fitness = fitness.astype(float_dtype())
     return jnp.where(jnp.isnan(fitness), jnp.inf, fitness)
 
 
@@ -465,7 +467,7 @@ def _check_tables(fitness_tables, config: GAConfig) -> jax.Array:
     config.validate()
     tables = jnp.asarray(fitness_tables)
     if not jnp.issubdtype(tables.dtype, jnp.floating):
-        tables = tables.astype(jnp.result_type(float))
+        tables = tables.astype(float_dtype())
     if tables.shape[-1:] != (config.n_genomes,):
         raise ValueError(
             f"a fitness table needs {config.n_genomes} entries (2 ** n_bits), "

@@ -159,3 +159,15 @@ def multi_resolution_vertex_count(
 def single_resolution_vertex_count(lengths: Sequence[float], finest: Sequence[float]) -> int:
     """The whole space at the finest spacing, Eq. 3.11."""
     return vertex_count(lengths, finest)
+
+
+def spans(values: Sequence[float], mask: Sequence[bool], step: float) -> list[list[float]]:
+    """The runs of grid ``values`` (spacing ``step``) where ``mask`` holds, as intervals."""
+    chosen = sorted({round(float(v), 9) for v, m in zip(values, mask, strict=True) if m})
+    out: list[list[float]] = []
+    for v in chosen:
+        if out and v - out[-1][1] <= step * (1 + 1e-6):
+            out[-1][1] = v
+        else:
+            out.append([v, v])
+    return out

@@ -20,6 +20,8 @@ from __future__ import annotations
 import os
 import re
 
+from mgap_jax.core import basis
+
 ENV = "MGAP_MEMORY_LIMIT"
 _UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
 
@@ -239,8 +241,6 @@ def estimate_fit(n_points: float, ndim: int, *, max_gene: int = 15,
     (:func:`mgap_jax.core.basis.feasible_mask`; ``widest`` the most basis functions), held about
     16 times at once in float64: ``16 * 8 * n * widest`` (a wide design's ``n x n`` factors
     are smaller than it)."""
-    from mgap_jax.core import basis
-
     n = float(n_points)
     feasible = basis.feasible_mask(int(min(n, 2**62)), int(ndim), max_gene=int(max_gene),
                                    max_basis=max_basis)

@@ -20,9 +20,10 @@ actions of the problem (the greedy one included, so the greedy action is taken w
 region's edge is a refused move and fails the rollout, as a greedy one does. Such rollouts are
 no longer deterministic, so they are simulated step by step (:func:`epsilon_rollouts`), all
 rollouts of an item at once, with one uniform a decision and rollout (``u < epsilon`` explores,
-and then ``u / epsilon`` picks the action, as in learning), drawn ``_ROLLOUT_CHUNK`` decisions at
-a time. ``random_actions = 0`` (static) keeps the exact pointer doubling above and draws nothing
-more, so its results are bitwise those of the greedy evaluation.
+and then ``u / epsilon`` picks the action: :func:`mgap_jax.core.learning.epsilon_greedy`, the
+learners' own rule), drawn ``_ROLLOUT_CHUNK`` decisions at a time. ``random_actions = 0``
+(static) keeps the exact pointer doubling above and draws nothing more, so its results are
+bitwise those of the greedy evaluation.
 """
 
 from __future__ import annotations
@@ -35,7 +36,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mgap_jax.core.qlearning import RegionTables, uniform_index
+from mgap_jax.core.learning import epsilon_greedy, greedy_policy, uniform_index
+from mgap_jax.core.qlearning import RegionTables
+
+__all__ = [
+    "Evaluation",
+    "criteria_met",
+    "epsilon_rollouts",
+    "evaluate_batch",
+    "evaluate_item",
+    "greedy_policy",
+    "policy_change",
+    "random_action_success",
+    "reaches_goal",
+    "successor",
+]
 
 # Bits of the step limit handled by the doubling: limits up to 2**24 steps.
 _LIMIT_BITS = 24
@@ -43,11 +58,6 @@ _LIMIT_BITS = 24
 # block per draw: the memory stays bounded for any step limit, and a rollout batch whose every
 # rollout has ended stops at the end of its chunk).
 _ROLLOUT_CHUNK = 64
-
-
-def greedy_policy(q: jax.Array) -> jax.Array:
-    """``argmax_a Q(s, a)`` over the last axis (the first maximum on ties), int32."""
-    return jnp.argmax(q, axis=-1).astype(jnp.int32)
 
 
 def successor(tables: RegionTables, policy: jax.Array) -> jax.Array:
@@ -89,16 +99,6 @@ def reaches_goal(tables: RegionTables, policy: jax.Array, max_steps) -> jax.Arra
     n_vertices = policy.shape[0]
     final = position[:n_vertices]
     return (final < n_vertices) & tables.goal[jnp.minimum(final, n_vertices - 1)]
-
-
-def epsilon_greedy_action(u, greedy, epsilon, n_actions: int):
-    """The epsilon-greedy action from one uniform ``u`` in [0, 1) per decision.
-
-    ``u < epsilon`` takes a random action, uniform over all ``n_actions`` actions (the greedy one
-    included): ``floor(u / epsilon * n_actions)``, since ``u / epsilon`` is then uniform on
-    [0, 1); otherwise the ``greedy`` action.
-    """
-    return jnp.where(u < epsilon, uniform_index(u / epsilon, n_actions), greedy)
 
 
 def epsilon_rollouts(key, step, carry, max_steps, n_rollouts: int, dtype, done):
@@ -156,7 +156,7 @@ def random_action_success(tables: RegionTables, policy: jax.Array, max_steps, st
     ended = jnp.concatenate([tables.goal & real, jnp.ones((1,), bool)])
 
     def step(position, u):
-        action = epsilon_greedy_action(u, greedy[position], random_actions, n_actions)
+        action = epsilon_greedy(u, random_actions, greedy[position], n_actions)
         return moves[position, action]
 
     final = epsilon_rollouts(key, step, starts, max_steps, starts.shape[0],

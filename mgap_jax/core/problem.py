@@ -105,9 +105,9 @@ class GridProblem(ABC):
             "reward": self.reward,
         }
 
-    def figures(self, result, directory) -> list[str]:
-        """Problem-specific figures of a result (file names written); none by default."""
-        return []
+    #: The problem's own figures (file names), drawn after the generic ones by the report layer
+    #: (:data:`mgap_jax.report.plots.PROBLEM_FIGURES` holds their drawers); none by default.
+    figures: tuple[str, ...] = ()
 
 
 def problem_section(raw: Mapping[str, Any]) -> dict[str, Any]:

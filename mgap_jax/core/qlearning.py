@@ -12,13 +12,18 @@ epsilon-greedy with ``epsilon`` the probability of a *random* action (the disser
 Eq. 2.17, is the probability of acting greedily: ``epsilon_here = 1 - epsilon_dissertation``).
 
 Semantics are exactly sequential: one episode at a time per run, one step at a time, as the
-dissertation's algorithm. Random numbers are drawn in whole blocks, never per step: one uniform a
-step, drawn per chunk of ``chunk`` steps (``u < epsilon`` explores, and then ``u / epsilon`` is
-uniform on [0, 1) and picks the random action), and one uniform an episode for its start vertex,
-drawn once per block of episodes. Runs and regions are independent items of one compiled call;
-the items run through ``jax.lax.map`` so that each keeps XLA's fast scalar path (vmapping the
-per-step gathers over items is several times slower on CPU); ``items_in_parallel`` vmaps groups
-of items instead, which pays on accelerators.
+dissertation's algorithm. Random numbers are drawn in whole blocks, never per step
+(:func:`mgap_jax.core.learning.block_uniforms`): one uniform a step, drawn per chunk of ``chunk``
+steps (``u < epsilon`` explores, and then ``u / epsilon`` is uniform on [0, 1) and picks the
+random action, :func:`mgap_jax.core.learning.epsilon_greedy`), and one uniform an episode for its
+start vertex, drawn once per block of episodes. Runs and regions are independent items of one
+compiled call; the items run through ``jax.lax.map`` so that each keeps XLA's fast scalar path
+(vmapping the per-step gathers over items is several times slower on CPU); ``items_in_parallel``
+vmaps groups of items instead, which pays on accelerators.
+
+This is one of the two :class:`mgap_jax.core.learning.TabularLearner` implementations
+(:class:`GridLearner`); the learning rates and their schedule are the shared
+:class:`mgap_jax.core.learning.Hyper` and :class:`mgap_jax.core.learning.Schedule`.
 """
 
 from __future__ import annotations
@@ -31,9 +36,11 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
+
+from mgap_jax.core import learning
+from mgap_jax.core.learning import Hyper, Schedule, uniform_index
 
 REWARDS = ("sparse", "gradient", "thermal")
 
@@ -65,23 +72,29 @@ class RegionTables(NamedTuple):
     strides: jax.Array
 
 
-class LearnParams(NamedTuple):
-    """Per-item learning parameters (scalars; batched, so sweeps need no recompilation)."""
+class GridParams(NamedTuple):
+    """Per-item learning parameters (scalars; batched, so sweeps need no recompilation).
 
-    alpha: jax.Array
+    Attributes:
+      hyper: the learning rates and their start and end values
+        (:class:`mgap_jax.core.learning.Hyper`).
+      goal_value: the metric's goal (gradient and thermal rewards).
+      boundary_reward: the reward of a move refused at the region's edge.
+      goal_reward: the reward of reaching a goal vertex (sparse reward).
+      sink_scale: the scale of the proximity reward in the uniform sink (Eq. 10.2).
+      max_steps: int32, steps after which an episode ends unfinished.
+    """
+
+    hyper: Hyper
     goal_value: jax.Array
     boundary_reward: jax.Array
     goal_reward: jax.Array
     sink_scale: jax.Array
-    epsilon_start: jax.Array
-    epsilon_end: jax.Array
-    gamma_start: jax.Array
-    gamma_end: jax.Array
     max_steps: jax.Array
 
 
-class LearnState(NamedTuple):
-    """Per-item learner state.
+class GridState(NamedTuple):
+    """Per-item state of the grid learner (a :class:`mgap_jax.core.learning.LearnerState`).
 
     Attributes:
       q: ``(V, 2N)`` action values.
@@ -104,7 +117,7 @@ class LearnState(NamedTuple):
 
 
 @dataclass(frozen=True)
-class LearnSpec:
+class GridSpec:
     """Static choices of the compiled block (part of the compilation key).
 
     Attributes:
@@ -127,11 +140,17 @@ class LearnSpec:
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward: expected one of {REWARDS}, got {self.reward!r}")
+        Schedule(self.epsilon_episodes, self.gamma_episodes)  # checks the counts
+
+    @property
+    def schedule(self) -> Schedule:
+        """The exploration schedule's lengths (:class:`mgap_jax.core.learning.Schedule`)."""
+        return Schedule(self.epsilon_episodes, self.gamma_episodes)
 
 
-def init_state(n_vertices: int, n_actions: int, dtype=jnp.float32) -> LearnState:
-    """A fresh learner state: zero action values, no visits, between episodes."""
-    return LearnState(
+def init_state(n_vertices: int, n_actions: int, dtype=jnp.float32) -> GridState:
+    """A fresh learner state of one item: zero action values, no visits, between episodes."""
+    return GridState(
         q=jnp.zeros((n_vertices, n_actions), dtype),
         visits=jnp.zeros((n_vertices,), jnp.int32),
         goal_distance=jnp.full((n_vertices,), jnp.inf, dtype),
@@ -140,24 +159,6 @@ def init_state(n_vertices: int, n_actions: int, dtype=jnp.float32) -> LearnState
         episodes=jnp.int32(0),
         steps=jnp.int32(0),
     )
-
-
-def _linear(start, end, episodes: int, count):
-    if episodes <= 0:
-        return end
-    return optax.linear_schedule(start, end, episodes)(count)
-
-
-def exploration(spec: LearnSpec, params: LearnParams, episodes):
-    """Epsilon (probability of a random action) and gamma after ``episodes`` episodes."""
-    epsilon = _linear(params.epsilon_start, params.epsilon_end, spec.epsilon_episodes, episodes)
-    gamma = _linear(params.gamma_start, params.gamma_end, spec.gamma_episodes, episodes)
-    return epsilon, gamma
-
-
-def uniform_index(u, n):
-    """``floor(u * n)`` for ``u`` in [0, 1), kept below ``n`` against round-off."""
-    return jnp.minimum((u * n).astype(jnp.int32), n - 1)
 
 
 # Packed per-vertex tables used inside a block, so that a step costs a few row reads and one row
@@ -174,7 +175,7 @@ _LEARNED_EXTRA = 1
 _METRIC, _GOAL, _SINK, _EDGES = 0, 1, 2, 3
 
 
-def _learned_rows(state: LearnState):
+def _learned_rows(state: GridState):
     visits = state.visits.astype(state.q.dtype)[:, None]
     return jnp.concatenate([state.q, visits], axis=1)
 
@@ -210,14 +211,14 @@ class _Carry(NamedTuple):
     found: jax.Array  # a goal vertex reached for the first time by the last step, else -1
 
 
-def _to_carry(state: LearnState) -> _Carry:
+def _to_carry(state: GridState) -> _Carry:
     return _Carry(_learned_rows(state), state.position, state.step, state.episodes, state.steps,
                   jnp.int32(-1))
 
 
-def _from_carry(carry: _Carry, distance, state: LearnState) -> LearnState:
+def _from_carry(carry: _Carry, distance, state: GridState) -> GridState:
     n_actions = state.q.shape[1]
-    return LearnState(
+    return GridState(
         q=carry.rows[:, :n_actions],
         visits=carry.rows[:, n_actions + _VISITS].astype(jnp.int32),
         goal_distance=distance,
@@ -228,7 +229,7 @@ def _from_carry(carry: _Carry, distance, state: LearnState) -> LearnState:
     )
 
 
-def reward(spec: LearnSpec, params: LearnParams, here, there, hit, done):
+def reward(spec: GridSpec, params: GridParams, here, there, hit, done):
     """The reward of the move between vertices ``here`` and ``there``.
 
     ``here`` and ``there`` are ``(fixed row, goal distance)`` pairs; ``hit``: the move was refused
@@ -262,20 +263,18 @@ def _select(values, index):
     return out
 
 
-def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnParams,
+def _step(spec: GridSpec, tables: RegionTables, fixed, distance, params: GridParams,
           carry: _Carry, u, start) -> _Carry:
     """One step of one item: ``u`` the step's uniform, ``start`` the vertex where the episode
     starts if this step begins one; ``fixed`` the fixed rows, ``distance`` the goal distances.
     The caller runs steps only while the item's episode target is not reached."""
     n_actions = carry.rows.shape[1] - _LEARNED_EXTRA
     position = jnp.where(carry.position < 0, start, carry.position)
-    epsilon, gamma = exploration(spec, params, carry.episodes)
+    epsilon, gamma = learning.exploration(spec.schedule, params.hyper, carry.episodes)
 
     learned_here = carry.rows[position]
     values = learned_here[:n_actions]
-    explore = u < epsilon
-    random_action = uniform_index(u / jnp.where(explore, epsilon, 1.0), n_actions)
-    action = jnp.where(explore, random_action, jnp.argmax(values).astype(jnp.int32))
+    action = learning.epsilon_greedy(u, epsilon, jnp.argmax(values).astype(jnp.int32), n_actions)
     axis = action // 2
     direction = 2 * (action % 2) - 1
     stride = _select(tables.strides, axis)
@@ -290,7 +289,7 @@ def _step(spec: LearnSpec, tables: RegionTables, fixed, distance, params: LearnP
 
     r = reward(spec, params, here, there, hit, done)
     bootstrap = jnp.where(done, 0.0, gamma * jnp.max(learned_there[:n_actions]))
-    delta = params.alpha * (r + bootstrap - _select(values, action))
+    delta = params.hyper.alpha * (r + bootstrap - _select(values, action))
     column = jnp.arange(carry.rows.shape[1])
     increment = jnp.where(column == action, delta, 0.0) + jnp.where(column == n_actions, 1.0, 0.0)
     new_here = learned_here + increment.astype(carry.rows.dtype)
@@ -348,8 +347,8 @@ def _absorb_event(tables, distance, carry: _Carry):
     return distance, carry._replace(found=jnp.int32(-1))
 
 
-def run_steps(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
-              uniforms, start_uniforms, target_episodes) -> LearnState:
+def run_steps(spec: GridSpec, tables: RegionTables, params: GridParams, state: GridState,
+              uniforms, start_uniforms, target_episodes) -> GridState:
     """Consume ``uniforms`` ``(T,)``, one a step, until ``target_episodes`` episodes are done.
 
     The ``k``-th episode finished in this call is followed by an episode that starts from the
@@ -376,30 +375,30 @@ def run_steps(spec: LearnSpec, tables: RegionTables, params: LearnParams, state:
     return _from_carry(carry, distance, state)
 
 
-def block_uniforms(key, block_episodes: int, dtype=jnp.float32):
-    """The start uniforms of a block's episodes, ``(block_episodes,)``."""
-    return jax.random.uniform(jax.random.fold_in(key, 0), (block_episodes,), dtype)
+def start_uniforms(key, block_episodes: int, dtype=jnp.float32):
+    """The start uniforms of a block's episodes, ``(block_episodes,)``: stream 0 of the block's
+    key (:func:`mgap_jax.core.learning.block_uniforms`)."""
+    return learning.block_uniforms(key, 0, (block_episodes,), dtype)
 
 
 def chunk_uniforms(key, chunk_index, chunk: int, dtype=jnp.float32):
-    """The step uniforms of chunk ``chunk_index`` of a block, ``(chunk,)`` in [0, 1)."""
-    bits = jax.random.bits(jax.random.fold_in(key, chunk_index + 1), (chunk,), jnp.uint32)
-    # 24 random bits scaled to [0, 1): exact in float32.
-    return (bits >> 8).astype(dtype) * jnp.asarray(2.0**-24, dtype)
+    """The step uniforms of chunk ``chunk_index`` of a block, ``(chunk,)`` in [0, 1): stream
+    ``chunk_index + 1`` of the block's key, 24 random bits each (exact in float32)."""
+    return learning.block_uniforms(key, chunk_index + 1, (chunk,), dtype, bits=24)
 
 
-def learn_item(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
-               key, target_episodes) -> LearnState:
+def learn_item(spec: GridSpec, tables: RegionTables, params: GridParams, state: GridState,
+               key, target_episodes) -> GridState:
     """Learn until ``target_episodes`` episodes are finished on this level (one item).
 
-    The block's numbers are :func:`block_uniforms` for the starts and :func:`chunk_uniforms`
+    The block's numbers are :func:`start_uniforms` for the starts and :func:`chunk_uniforms`
     for the steps, so the result equals :func:`run_steps` on those numbers laid end to end.
     ``target_episodes`` may exceed the episodes already finished by at most
     ``spec.block_episodes``.
     """
     dtype = state.q.dtype
     fixed = _fixed_rows(tables, dtype)
-    starts = tables.starts[uniform_index(block_uniforms(key, spec.block_episodes, dtype),
+    starts = tables.starts[uniform_index(start_uniforms(key, spec.block_episodes, dtype),
                                          tables.n_starts)]
 
     def going(outer):
@@ -425,14 +424,14 @@ def learn_item(spec: LearnSpec, tables: RegionTables, params: LearnParams, state
     return _from_carry(carry, distance, state)
 
 
-def _learn_batch(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
-                 keys, target_episodes) -> LearnState:
+def _learn_batch(spec: GridSpec, tables: RegionTables, params: GridParams, state: GridState,
+                 keys, target_episodes) -> GridState:
     batch, regions = keys.shape[:2]
     n_vertices = tables.metric.shape[1]
     chex.assert_shape(tables.metric, (regions, n_vertices))
     chex.assert_shape(state.q, (batch, regions, n_vertices, None))
     chex.assert_shape([state.visits, state.goal_distance], (batch, regions, n_vertices))
-    chex.assert_shape([target_episodes, params.alpha, params.max_steps], (batch, regions))
+    chex.assert_shape([target_episodes, params.hyper.alpha, params.max_steps], (batch, regions))
     flat = jax.tree_util.tree_map(lambda a: a.reshape((batch * regions,) + a.shape[2:]),
                                   (params, state, keys, target_episodes))
     region_of_item = jnp.tile(jnp.arange(regions, dtype=jnp.int32), batch)
@@ -450,24 +449,24 @@ learn_batch = jax.jit(_learn_batch, static_argnums=0, donate_argnums=3)
 learn_batch.__doc__ = """Learn a batch of runs x regions until each reaches its episode target.
 
 Args:
-  spec: static choices (:class:`LearnSpec`).
+  spec: static choices (:class:`GridSpec`).
   tables: :class:`RegionTables` stacked over regions, leading axis ``R``.
-  params: :class:`LearnParams` with leading axes ``(B, R)``.
-  state: :class:`LearnState` with leading axes ``(B, R)`` (donated).
+  params: :class:`GridParams` with leading axes ``(B, R)``.
+  state: :class:`GridState` with leading axes ``(B, R)`` (donated).
   keys: ``(B, R)`` PRNG keys of this block.
   target_episodes: ``(B, R)`` int32, episodes to have finished on this level when the block
     returns; an item whose target is already met (a stopped run or region) does nothing.
 
 Returns:
-  The new :class:`LearnState`, leading axes ``(B, R)``.
+  The new :class:`GridState`, leading axes ``(B, R)``.
 """
 
 
 _SHARDED: dict = {}
 
 
-def learn_runs(spec: LearnSpec, tables: RegionTables, params: LearnParams, state: LearnState,
-               keys, target_episodes, devices=None) -> LearnState:
+def learn_runs(spec: GridSpec, tables: RegionTables, params: GridParams, state: GridState,
+               keys, target_episodes, devices=None) -> GridState:
     """:func:`learn_batch` with the runs axis split over ``devices`` (default: every local
     device of the default backend), each device learning its share of the runs at the same
     time (``jax.shard_map``). Runs are independent items, so the result does not depend on the
@@ -485,3 +484,60 @@ def learn_runs(spec: LearnSpec, tables: RegionTables, params: LearnParams, state
                               out_specs=P("runs"), check_vma=False)
         compiled = _SHARDED[(spec, devices)] = jax.jit(split, donate_argnums=2)
     return compiled(tables, params, state, keys, target_episodes)
+
+
+@dataclass(frozen=True, eq=False)
+class GridLearner:
+    """The grid learner of one level's regions, a :class:`mgap_jax.core.learning.TabularLearner`.
+
+    Its items are runs x regions: a state has leading axes ``(B, R)``, each region's tables
+    padded to the same vertex count ``V``; ``learn`` is :func:`learn_runs` (one compiled call,
+    the runs split over ``devices`` when there are several).
+
+    Attributes:
+      spec: the static choices (:class:`GridSpec`).
+      tables: :class:`RegionTables` stacked over the ``R`` regions.
+      devices: where the runs learn (default: every local device, :func:`learn_runs`).
+    """
+
+    spec: GridSpec
+    tables: RegionTables
+    devices: tuple | None = None
+
+    @property
+    def n_vertices(self) -> int:
+        """Vertices per region after padding, ``V``."""
+        return int(self.tables.metric.shape[1])
+
+    @property
+    def n_actions(self) -> int:
+        """``2N``: a step down and up each axis."""
+        return 2 * int(self.tables.shape.shape[-1])
+
+    def init_state(self, runs: int, q=None, dtype=None) -> GridState:
+        """A fresh state ``(runs, R)``; ``q`` ``(runs, R, V, 2N)`` the initial action values
+        (zero by default); ``dtype`` that of the tables' metric by default. Every item's
+        arrays are its own copy (the state is donated to :func:`learn_batch`)."""
+        dtype = self.tables.metric.dtype if dtype is None else dtype
+        regions = self.tables.metric.shape[0]
+        fresh = init_state(self.n_vertices, self.n_actions, dtype)
+        state = jax.tree_util.tree_map(
+            lambda a: jnp.array(np.broadcast_to(a, (runs, regions) + a.shape)), fresh
+        )
+        if q is not None:
+            chex.assert_shape(q, (runs, regions, self.n_vertices, self.n_actions))
+            state = state._replace(q=jnp.asarray(q, dtype))
+        return state
+
+    def learn(self, params: GridParams, state: GridState, keys, target_episodes=None
+              ) -> GridState:
+        """:func:`learn_runs` until each item has ``target_episodes`` ``(B, R)`` episodes (by
+        default one block more, ``spec.block_episodes``, than it has)."""
+        if target_episodes is None:
+            target_episodes = state.episodes + self.spec.block_episodes
+        return learn_runs(self.spec, self.tables, params, state, keys,
+                          jnp.asarray(target_episodes, jnp.int32), self.devices)
+
+    def greedy_policy(self, q) -> jax.Array:
+        """``argmax_a Q`` per vertex (:func:`mgap_jax.core.learning.greedy_policy`)."""
+        return learning.greedy_policy(q)

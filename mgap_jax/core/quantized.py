@@ -14,17 +14,24 @@ level's grid ("quantized rather than discretized", Ch. VII.B). A problem
   quantization (spacing per learning coordinate), a goal region, an outer region and a start
   region.
 
-Regions (:class:`Region`) are intersections of a box and linear strips ``|a . s - b| <= w`` in
-the learning coordinates, so they serialize and their extents are exact linear programs.
+The goal, outer and start regions of a level are :class:`Polyhedron` sets: intersections of a box
+and linear strips ``|a . s - b| <= w`` in the learning coordinates, so they serialize and their
+extents are exact linear programs. (They are not the Regions Of Interest of the grid learner,
+:class:`mgap_jax.core.regions.Region`, which are grids refined around pseudo-goals.)
 
 Rewards (Table VII generalized): ``+1`` when the state after the step is in the level's goal
 region, ``0`` elsewhere inside its outer region, ``-1`` on leaving the outer region, which ends
 the episode (no bootstrap); an episode also ends, without being terminal, after ``max_steps``
 decisions. The goal is not terminal: the agent is rewarded for *staying* there.
 
-Learning (:func:`learn_level`, :func:`learn`): one-step Q-learning (Eq. 2.16) with
-epsilon-greedy exploration, epsilon (the probability of a random action, SPEC 1) annealed
-linearly from ``epsilon_start`` to ``epsilon_end`` over ``epsilon_episodes`` episodes of the level.
+Learning (:class:`QuantizedLearner`, :func:`learn_quantized_level`, :func:`learn`): one-step
+Q-learning (Eq. 2.16) with epsilon-greedy exploration, epsilon (the probability of a random
+action, SPEC 1) annealed linearly from ``epsilon_start`` to ``epsilon_end`` over
+``epsilon_episodes`` episodes of the level. The learner is one of the two
+:class:`mgap_jax.core.learning.TabularLearner` implementations: its rates are the shared
+:class:`mgap_jax.core.learning.Hyper`, its schedule :func:`mgap_jax.core.learning.exploration`,
+its decisions :func:`mgap_jax.core.learning.epsilon_greedy` and its random numbers
+:func:`mgap_jax.core.learning.block_uniforms`, as the grid learner's.
 A batch of independent runs (seeds) is one compiled call. Each run is a ``lax.while_loop`` over
 blocks of ``block_steps`` decisions, each block a ``lax.fori_loop`` over its steps in which
 episodes end and restart in place; the random numbers of a block are drawn in one call at its
@@ -49,8 +56,9 @@ from the coarser level's action values at the nearest coarse vertex (SPEC 3, "kn
 kept"), action ``a`` of the fine level taking the values of the coarse action whose value is
 nearest to it (+5 N from +15 N); so a fine level begins with the coarse greedy policy (the
 direction in which to push), and with the coarse level's value of being inside its goal, an
-optimistic start that the fine level's own rewards then correct. ``carry_over=False`` starts from
-zero.
+optimistic start that the fine level's own rewards then correct (:func:`carry_over_nearest`;
+the grid learner's :func:`mgap_jax.core.regions.carry_over` interpolates instead, on grids whose
+actions are the same on every level). ``carry_over=False`` starts from zero.
 
 The controller (:func:`simulate`) is greedy; at a state it uses the deepest level of the chain
 whose outer regions all contain the state (SPEC-ENVS 6.1: outside band 1 level 1, inside band
@@ -59,10 +67,9 @@ whose outer regions all contain the state (SPEC-ENVS 6.1: outside band 1 level 1
 
 from __future__ import annotations
 
+import io
 import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -74,11 +81,12 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from scipy.optimize import linprog
 
+from mgap_jax.atomic import write_file_atomically
+from mgap_jax.core import learning
 from mgap_jax.core.grids import Grid
-from mgap_jax.core.qlearning import uniform_index
+from mgap_jax.core.learning import Hyper, Schedule, float_dtype, make_hyper
 
 # Relative slack when snapping a level's extent onto multiples of its spacing (extents come from
 # decimal config values, 2.93 = 58.6 / 20).
@@ -108,8 +116,9 @@ def _namespace(points):
 
 
 @dataclass(frozen=True)
-class Region:
-    """The intersection of the box ``[lower, upper]`` (entries may be infinite) and the strips.
+class Polyhedron:
+    """The intersection of the box ``[lower, upper]`` (entries may be infinite) and the strips:
+    a convex polyhedron of the learning coordinates, possibly unbounded.
 
     ``contains`` works on NumPy arrays (returning NumPy) and on JAX arrays (inside jit).
     """
@@ -132,15 +141,15 @@ class Region:
                 )
 
     @classmethod
-    def box(cls, lower: Sequence[float], upper: Sequence[float]) -> Region:
+    def box(cls, lower: Sequence[float], upper: Sequence[float]) -> Polyhedron:
         return cls(tuple(float(v) for v in lower), tuple(float(v) for v in upper))
 
     @classmethod
-    def everywhere(cls, ndim: int) -> Region:
+    def everywhere(cls, ndim: int) -> Polyhedron:
         return cls.box([-math.inf] * ndim, [math.inf] * ndim)
 
     @classmethod
-    def strip(cls, normal: Sequence[float], offset: float, half_width: float) -> Region:
+    def strip(cls, normal: Sequence[float], offset: float, half_width: float) -> Polyhedron:
         """The region ``|normal . s - offset| <= half_width`` (no box)."""
         n = len(normal)
         strip = Strip(tuple(float(v) for v in normal), float(offset), float(half_width))
@@ -150,13 +159,13 @@ class Region:
     def ndim(self) -> int:
         return len(self.lower)
 
-    def intersect(self, other: Region) -> Region:
+    def intersect(self, other: Polyhedron) -> Polyhedron:
         if other.ndim != self.ndim:
             raise ValueError(f"region: cannot intersect {self.ndim}-D and {other.ndim}-D regions")
         lower = tuple(max(a, b) for a, b in zip(self.lower, other.lower, strict=True))
         upper = tuple(min(a, b) for a, b in zip(self.upper, other.upper, strict=True))
         strips = self.strips + tuple(s for s in other.strips if s not in self.strips)
-        return Region(lower, upper, strips)
+        return Polyhedron(lower, upper, strips)
 
     def contains(self, points):
         """``(...,)`` bool: which of ``points`` ``(..., N)`` lie in the region (edges inside)."""
@@ -303,7 +312,7 @@ class Region:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Region:
+    def from_dict(cls, data: Mapping[str, Any]) -> Polyhedron:
         lower = tuple(-math.inf if v is None else float(v) for v in data["lower"])
         upper = tuple(math.inf if v is None else float(v) for v in data["upper"])
         strips = tuple(
@@ -330,9 +339,9 @@ class Level:
 
     actions: tuple[float, ...]
     spacing: tuple[float, ...]
-    goal: Region
-    outer: Region
-    start: Region | None = None
+    goal: Polyhedron
+    outer: Polyhedron
+    start: Polyhedron | None = None
 
     def __post_init__(self) -> None:
         if len(self.actions) == 0:
@@ -368,7 +377,7 @@ class QuantizedProblem:
     step: Callable[[jax.Array, jax.Array], jax.Array]
     coordinates: Callable[[jax.Array], jax.Array]
     initial_state: Callable[[jax.Array], jax.Array]
-    extent: Region
+    extent: Polyhedron
     levels: tuple[Level, ...]
     max_steps: int
     dt: float = 1.0
@@ -414,7 +423,7 @@ class QuantizedProblem:
         return tuple(out)
 
     @cached_property
-    def starts(self) -> tuple[Region, ...]:
+    def starts(self) -> tuple[Polyhedron, ...]:
         """Each level's start region clipped to the extent."""
         return tuple((level.start or level.outer).intersect(self.extent) for level in self.levels)
 
@@ -470,9 +479,10 @@ class QuantizedProblem:
 
 
 @dataclass(frozen=True)
-class LearningSettings:
+class QuantizedSettings:
     """Q-learning on the levels. ``epsilon`` is the probability of a random action, annealed
-    linearly over each level's first ``epsilon_episodes`` episodes.
+    linearly over each level's first ``epsilon_episodes`` episodes; the discount is constant.
+    Static (the compilation key of the learner), hashable.
 
     Attributes:
       alpha, gamma: Table VIII's 0.01 and 0.7.
@@ -481,7 +491,8 @@ class LearningSettings:
       episodes: the budget of every level (5000).
       block_steps: decisions whose random numbers are drawn in one call (part of the random
         stream: results depend on it).
-      carry_over: start a finer level from the coarser level's values (:func:`carry_over`).
+      carry_over: start a finer level from the coarser level's values
+        (:func:`carry_over_nearest`).
       runs_in_parallel: ``None`` runs the batch's runs one after another inside the compiled
         call (fastest on CPU), an integer vmaps groups of that many runs (same results).
     """
@@ -515,25 +526,28 @@ class LearningSettings:
                 f"runs_in_parallel: expected None or >= 1, got {self.runs_in_parallel}"
             )
 
+    @property
+    def schedule(self) -> Schedule:
+        """The exploration schedule's lengths: epsilon over ``epsilon_episodes``, a constant
+        discount (:class:`mgap_jax.core.learning.Schedule`)."""
+        return Schedule(epsilon_episodes=self.epsilon_episodes)
 
-class Hyper(NamedTuple):
-    """Per-run learning rates (traced, so that a sweep needs no recompilation)."""
-
-    alpha: jax.Array
-    gamma: jax.Array
-    epsilon_start: jax.Array
-    epsilon_end: jax.Array
+    def hyper(self, runs: int | None = None) -> Hyper:
+        """The traced learning rates, in :func:`mgap_jax.core.learning.float_dtype`, with a
+        leading axis of ``runs`` if given (``gamma_start = gamma_end = gamma``)."""
+        return make_hyper(self.alpha, self.gamma, self.epsilon_start, self.epsilon_end,
+                          shape=() if runs is None else (runs,))
 
 
-class LearnerState(NamedTuple):
-    """One run's learner on one level.
+class QuantizedState(NamedTuple):
+    """One run's learner on one level (a :class:`mgap_jax.core.learning.LearnerState`).
 
     Attributes:
       q: ``(V, A)`` action values.
       visits: ``(V,)`` int32, updates made at each vertex.
-      state: the problem's state (the one the next decision is taken in).
+      system_state: the dynamic system's state (the one the next decision is taken in).
       step: decisions taken in the current episode (0: the next step begins a new episode).
-      episode: episodes finished on this level.
+      episodes: episodes finished on this level.
       episode_return: the rewards summed so far in the current episode.
       lengths: ``(E,)`` int32, decisions of each finished episode.
       returns: ``(E,)`` return of each finished episode.
@@ -542,50 +556,32 @@ class LearnerState(NamedTuple):
 
     q: jax.Array
     visits: jax.Array
-    state: jax.Array
+    system_state: jax.Array
     step: jax.Array
-    episode: jax.Array
+    episodes: jax.Array
     episode_return: jax.Array
     lengths: jax.Array
     returns: jax.Array
     steps: jax.Array
 
 
-def float_dtype():
-    """float32, or float64 when ``jax_enable_x64`` is on."""
-    return jnp.result_type(float)
-
-
-def hyper(settings: LearningSettings, runs: int | None = None) -> Hyper:
-    """The traced learning rates of ``settings`` (with a leading axis of ``runs`` if given)."""
-    dtype = float_dtype()
-    values = Hyper(
-        *(
-            jnp.asarray(v, dtype)
-            for v in (settings.alpha, settings.gamma, settings.epsilon_start, settings.epsilon_end)
-        )
-    )
-    if runs is None:
-        return values
-    return Hyper(*(jnp.broadcast_to(v, (runs,)) for v in values))
-
-
-def init_learner(
+def init_state(
     problem: QuantizedProblem, level_index: int, episodes: int, q=None
-) -> LearnerState:
-    """A fresh learner on a level: action values ``q`` (zero by default), between episodes."""
+) -> QuantizedState:
+    """A fresh learner state of one run on a level: action values ``q`` (zero by default),
+    between episodes, room for the lengths and returns of ``episodes`` episodes."""
     dtype = float_dtype()
     grid = problem.grids[level_index]
     n_actions = len(problem.levels[level_index].actions)
     q = jnp.zeros((grid.size, n_actions), dtype) if q is None else jnp.asarray(q, dtype)
     chex.assert_shape(q, (grid.size, n_actions))
     state = problem.initial_state(jnp.zeros((problem.ndim,), dtype))
-    return LearnerState(
+    return QuantizedState(
         q=q,
         visits=jnp.zeros((grid.size,), jnp.int32),
-        state=jnp.asarray(state, dtype),
+        system_state=jnp.asarray(state, dtype),
         step=jnp.int32(0),
-        episode=jnp.int32(0),
+        episodes=jnp.int32(0),
         episode_return=jnp.zeros((), dtype),
         lengths=jnp.zeros((episodes,), jnp.int32),
         returns=jnp.zeros((episodes,), dtype),
@@ -593,42 +589,32 @@ def init_learner(
     )
 
 
-def epsilon_at(settings: LearningSettings, params: Hyper, episode):
-    """Epsilon after ``episode`` episodes of the level (an optax linear schedule)."""
-    if settings.epsilon_episodes <= 0:
-        return params.epsilon_end
-    schedule = optax.linear_schedule(
-        params.epsilon_start, params.epsilon_end, settings.epsilon_episodes
-    )
-    return schedule(episode)
-
-
 def _transition(
     problem: QuantizedProblem,
     level_index: int,
-    settings: LearningSettings,
+    settings: QuantizedSettings,
     params: Hyper,
-    learner: LearnerState,
+    learner: QuantizedState,
+    target,
     u,
     start_u,
-) -> LearnerState:
+) -> QuantizedState:
     """One decision of one run: ``u`` picks the action, ``start_u`` ``(N,)`` the start state if
-    an episode begins here. Does nothing once ``settings.episodes`` episodes are finished."""
+    an episode begins here. Does nothing once ``target`` (at most ``settings.episodes``, the
+    room in the episode records) episodes are finished."""
     episodes = settings.episodes
     level = problem.levels[level_index]
     actions = jnp.asarray(level.actions, learner.q.dtype)
     n_actions = len(level.actions)
-    active = learner.episode < episodes
+    active = learner.episodes < target
     begins = learner.step == 0
     fresh = problem.initial_state(problem.starts[level_index].sample(start_u))
-    state = jnp.where(begins, fresh.astype(learner.state.dtype), learner.state)
+    state = jnp.where(begins, fresh.astype(learner.system_state.dtype), learner.system_state)
 
     here = problem.nearest_vertex(level_index, problem.coordinates(state))
     values = learner.q[here]
-    epsilon = epsilon_at(settings, params, learner.episode)
-    explore = u < epsilon
-    random_action = uniform_index(u / jnp.where(explore, epsilon, 1.0), n_actions)
-    action = jnp.where(explore, random_action, jnp.argmax(values).astype(jnp.int32))
+    epsilon, gamma = learning.exploration(settings.schedule, params, learner.episodes)
+    action = learning.epsilon_greedy(u, epsilon, jnp.argmax(values).astype(jnp.int32), n_actions)
 
     following = problem.step(state, actions[action]).astype(state.dtype)
     coords = problem.coordinates(following)
@@ -639,7 +625,7 @@ def _transition(
         jnp.where(level.goal.contains(coords), problem.goal_reward, problem.neutral_reward),
     ).astype(values.dtype)
     there = problem.nearest_vertex(level_index, coords)
-    bootstrap = jnp.where(inside, params.gamma * jnp.max(learner.q[there]), 0.0)
+    bootstrap = jnp.where(inside, gamma * jnp.max(learner.q[there]), 0.0)
     delta = params.alpha * (reward + bootstrap - values[action])
     q = learner.q.at[here, action].add(jnp.where(active, delta, 0.0).astype(values.dtype))
     visits = learner.visits.at[here].add(active.astype(jnp.int32))
@@ -647,19 +633,19 @@ def _transition(
     step = learner.step + 1
     total = learner.episode_return + reward
     ended = active & (~inside | (step >= problem.max_steps))
-    slot = jnp.clip(learner.episode, 0, episodes - 1)
+    slot = jnp.clip(learner.episodes, 0, episodes - 1)
     lengths = learner.lengths.at[slot].set(jnp.where(ended, step, learner.lengths[slot]))
     returns = learner.returns.at[slot].set(jnp.where(ended, total, learner.returns[slot]))
 
     def keep(new, old):
         return jnp.where(active, new, old)
 
-    return LearnerState(
+    return QuantizedState(
         q=q,
         visits=visits,
-        state=keep(following, learner.state),
+        system_state=keep(following, learner.system_state),
         step=keep(jnp.where(ended, 0, step), learner.step),
-        episode=learner.episode + ended.astype(jnp.int32),
+        episodes=learner.episodes + ended.astype(jnp.int32),
         episode_return=keep(jnp.where(ended, 0.0, total), learner.episode_return).astype(
             values.dtype
         ),
@@ -669,75 +655,150 @@ def _transition(
     )
 
 
-def _steps(problem, level_index, settings, params, learner, uniforms, start_uniforms):
+def _steps(problem, level_index, settings, params, learner, target, uniforms, start_uniforms):
     def body(t, current):
         return _transition(
-            problem, level_index, settings, params, current, uniforms[t], start_uniforms[t]
+            problem, level_index, settings, params, current, target, uniforms[t],
+            start_uniforms[t]
         )
 
     return jax.lax.fori_loop(0, uniforms.shape[0], body, learner)
 
 
+def _target(settings: QuantizedSettings, target_episodes):
+    """The episode target as int32: ``settings.episodes`` when ``None``."""
+    return jnp.asarray(settings.episodes if target_episodes is None else target_episodes,
+                       jnp.int32)
+
+
 @partial(jax.jit, static_argnames=("problem", "level_index", "settings"))
+def _run_steps(problem, level_index, settings, params, learner, uniforms, start_uniforms,
+               target):
+    return _steps(problem, level_index, settings, params, learner, target, uniforms,
+                  start_uniforms)
+
+
 def run_steps(
     problem: QuantizedProblem,
     level_index: int,
-    settings: LearningSettings,
+    settings: QuantizedSettings,
     params: Hyper,
-    learner: LearnerState,
+    learner: QuantizedState,
     uniforms,
     start_uniforms,
-) -> LearnerState:
+    target_episodes=None,
+) -> QuantizedState:
     """One run through the given random numbers, one decision each (the inner loop of
-    :func:`learn_level`, exposed so that a reference implementation can be fed the same
-    numbers).
+    :class:`QuantizedLearner`, exposed so that a reference implementation can be fed the same
+    numbers); compiled.
 
     Args:
-      problem, level_index, settings: static; ``settings.episodes`` is the target (no step is
-        taken once that many episodes are finished).
-      params: this run's :class:`Hyper`.
-      learner: this run's :class:`LearnerState`.
+      problem, level_index, settings: static.
+      params: this run's :class:`mgap_jax.core.learning.Hyper` (``settings.hyper()``).
+      learner: this run's :class:`QuantizedState`.
       uniforms: ``(T,)`` in [0, 1); step ``t`` explores if ``uniforms[t] < epsilon`` and then
         takes action ``floor(uniforms[t] / epsilon * A)``, else the greedy action (the first of
         equals).
       start_uniforms: ``(T, N)`` in [0, 1); if step ``t`` begins an episode, its start state is
         ``initial_state(start.sample(start_uniforms[t]))``.
 
+      target_episodes: no step is taken once this many episodes are finished (at most, and
+        by default, ``settings.episodes``).
+
     Returns:
       The learner after the ``T`` steps.
     """
-    return _steps(problem, level_index, settings, params, learner, uniforms, start_uniforms)
+    return _run_steps(problem, level_index, settings, params, learner, uniforms, start_uniforms,
+                      _target(settings, target_episodes))
 
 
-def block_numbers(key, block, block_steps: int, ndim: int, dtype):
-    """The random numbers of block ``block``: ``(block_steps,)`` action uniforms and
-    ``(block_steps, ndim)`` start uniforms, both in [0, 1)."""
-    block_key = jax.random.fold_in(key, block)
-    uniforms = jax.random.uniform(jax.random.fold_in(block_key, 0), (block_steps,), dtype)
-    starts = jax.random.uniform(jax.random.fold_in(block_key, 1), (block_steps, ndim), dtype)
-    return uniforms, starts
+def _learn_run(problem, level_index, settings, params: Hyper, learner: QuantizedState, key,
+               target):
+    """Blocks of ``settings.block_steps`` decisions until ``target`` episodes are finished.
 
-
-def _learn_run(problem, level_index, settings, params: Hyper, learner: LearnerState, key):
+    Block ``b`` draws its numbers from ``k = fold_in(key, b)``: stream 0 of ``k`` the action
+    uniforms ``(block_steps,)``, stream 1 the start uniforms ``(block_steps, N)``
+    (:func:`mgap_jax.core.learning.block_uniforms`)."""
     dtype = learner.q.dtype
+    shapes = ((settings.block_steps,), (settings.block_steps, problem.ndim))
 
     def going(carry):
-        return carry[0].episode < settings.episodes
+        return carry[0].episodes < target
 
     def block(carry):
         current, index = carry
-        uniforms, starts = block_numbers(key, index, settings.block_steps, problem.ndim, dtype)
-        return _steps(problem, level_index, settings, params, current, uniforms, starts), index + 1
+        block_key = jax.random.fold_in(key, index)
+        uniforms, starts = (learning.block_uniforms(block_key, stream, shape, dtype)
+                            for stream, shape in enumerate(shapes))
+        current = _steps(problem, level_index, settings, params, current, target, uniforms,
+                         starts)
+        return current, index + 1
 
     return jax.lax.while_loop(going, block, (learner, jnp.int32(0)))[0]
 
 
 @partial(jax.jit, static_argnames=("problem", "level_index", "settings"), donate_argnums=(4,))
-def _learn_batch(problem, level_index, settings, params, learners, keys):
+def _learn_batch(problem, level_index, settings, params, learners, keys, targets):
     run = partial(_learn_run, problem, level_index, settings)
     return jax.lax.map(
-        lambda item: run(*item), (params, learners, keys), batch_size=settings.runs_in_parallel
+        lambda item: run(*item), (params, learners, keys, targets),
+        batch_size=settings.runs_in_parallel
     )
+
+
+@dataclass(frozen=True, eq=False)
+class QuantizedLearner:
+    """The quantized learner of one level, a :class:`mgap_jax.core.learning.TabularLearner`.
+
+    Its items are runs: a state has a leading axis ``B``; ``learn`` is one compiled call for
+    the batch, each run drawing from its own key.
+
+    Attributes:
+      problem: the problem.
+      level_index: the level (from 0).
+      settings: the static choices (:class:`QuantizedSettings`); ``settings.episodes`` is the
+        level's budget and the room in a state's episode records.
+    """
+
+    problem: QuantizedProblem
+    level_index: int
+    settings: QuantizedSettings
+
+    @property
+    def grid(self) -> Grid:
+        return self.problem.grids[self.level_index]
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.problem.levels[self.level_index].actions)
+
+    def init_state(self, runs: int, q=None) -> QuantizedState:
+        """A fresh state ``(runs,)``; ``q`` ``(runs, V, A)`` the initial action values (zero by
+        default). Every run's arrays are its own copy (the state is donated to ``learn``)."""
+        fresh = init_state(self.problem, self.level_index, self.settings.episodes)
+        state = jax.tree_util.tree_map(
+            lambda a: jnp.array(jnp.broadcast_to(a, (runs,) + a.shape)), fresh
+        )
+        if q is not None:
+            q = jnp.asarray(q, fresh.q.dtype)
+            chex.assert_shape(q, (runs, self.grid.size, self.n_actions))
+            state = state._replace(q=jnp.array(q))
+        return state
+
+    def learn(self, params: Hyper, state: QuantizedState, keys, target_episodes=None
+              ) -> QuantizedState:
+        """Learn every run until it has ``target_episodes`` ``(B,)`` episodes (at most, and by
+        default, ``settings.episodes``); ``params`` ``(B,)`` (``settings.hyper(B)``), ``keys``
+        ``(B,)`` (:func:`run_keys`). The state is donated."""
+        chex.assert_rank(keys, 1)
+        runs = keys.shape[0]
+        targets = jnp.broadcast_to(_target(self.settings, target_episodes), (runs,))
+        return _learn_batch(self.problem, self.level_index, self.settings, params, state, keys,
+                            targets)
+
+    def greedy_policy(self, q) -> jax.Array:
+        """``argmax_a Q`` per vertex (:func:`mgap_jax.core.learning.greedy_policy`)."""
+        return learning.greedy_policy(q)
 
 
 @dataclass
@@ -760,9 +821,9 @@ class LevelResult:
     index: int
     grid: Grid
     actions: np.ndarray
-    goal: Region
-    outer: Region
-    start: Region
+    goal: Polyhedron
+    outer: Polyhedron
+    start: Polyhedron
     q: np.ndarray
     visits: np.ndarray
     episode_lengths: np.ndarray
@@ -777,14 +838,16 @@ def run_keys(seeds: Sequence[int]) -> jax.Array:
     return jnp.stack([jax.random.key(int(s)) for s in seeds])
 
 
-def learn_level(
+def learn_quantized_level(
     problem: QuantizedProblem,
     level_index: int,
     keys: jax.Array,
-    settings: LearningSettings = LearningSettings(),
+    settings: QuantizedSettings = QuantizedSettings(),
     q_init=None,
 ) -> LevelResult:
-    """Learn one level for a batch of runs in one compiled call.
+    """Learn one level for a batch of runs in one compiled call (:class:`QuantizedLearner`),
+    the whole budget ``settings.episodes`` at once. (The grid driver's
+    :func:`mgap_jax.runs.driver.learn_level` learns a level of regions in blocks with pauses.)
 
     Args:
       problem: the problem.
@@ -801,16 +864,9 @@ def learn_level(
     runs = keys.shape[0]
     grid = problem.grids[level_index]
     level = problem.levels[level_index]
-    learner = init_learner(problem, level_index, settings.episodes)
-    learners = jax.tree_util.tree_map(
-        lambda a: jnp.array(jnp.broadcast_to(a, (runs,) + a.shape)), learner
-    )
-    if q_init is not None:
-        q_init = jnp.asarray(q_init, learner.q.dtype)
-        chex.assert_shape(q_init, (runs, grid.size, len(level.actions)))
-        learners = learners._replace(q=jnp.array(q_init))
-    out = _learn_batch(problem, level_index, settings, hyper(settings, runs), learners, keys)
-    out = jax.device_get(out)
+    learner = QuantizedLearner(problem, level_index, settings)
+    state = learner.init_state(runs, q_init)
+    out = jax.device_get(learner.learn(settings.hyper(runs), state, keys))
     return LevelResult(
         index=level_index,
         grid=grid,
@@ -835,10 +891,15 @@ def action_map(fine: Sequence, coarse: Sequence) -> np.ndarray:
     return np.argmin(distance, axis=1)
 
 
-def carry_over(problem: QuantizedProblem, level_index: int, coarse_q: np.ndarray) -> np.ndarray:
+def carry_over_nearest(problem: QuantizedProblem, level_index: int,
+                       coarse_q: np.ndarray) -> np.ndarray:
     """Initial action values of level ``level_index`` from level ``level_index - 1``'s
     ``(B, V_coarse, A_coarse)``: at each fine vertex, the nearest coarse vertex's values of the
-    nearest coarse actions. Returns ``(B, V_fine, A_fine)``."""
+    nearest coarse actions (:func:`action_map`). Returns ``(B, V_fine, A_fine)``.
+
+    Nearest rather than interpolated (as :func:`mgap_jax.core.regions.carry_over` does on the
+    grid learner's levels): a quantized level's actions differ from the coarser level's, and a
+    fine grid need not share the coarse vertices."""
     fine_grid = problem.grids[level_index]
     nearest = np.asarray(problem.nearest_vertex(level_index - 1, fine_grid.vertices()))
     mapping = action_map(
@@ -902,17 +963,9 @@ class QuantizedResult:
                     prefix + "steps": level.steps,
                 }
             )
-        fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as stream:
-                np.savez(stream, **arrays)
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.chmod(temporary, 0o644)
-            os.replace(temporary, path)
-        except BaseException:
-            os.unlink(temporary)
-            raise
+        stream = io.BytesIO()
+        np.savez(stream, **arrays)
+        write_file_atomically(path, stream.getvalue())
         return path
 
     @classmethod
@@ -928,9 +981,9 @@ class QuantizedResult:
                         index=record["index"],
                         grid=Grid.make(grid["lower"], grid["upper"], grid["spacing"]),
                         actions=stored[prefix + "actions"],
-                        goal=Region.from_dict(record["goal"]),
-                        outer=Region.from_dict(record["outer"]),
-                        start=Region.from_dict(record["start"]),
+                        goal=Polyhedron.from_dict(record["goal"]),
+                        outer=Polyhedron.from_dict(record["outer"]),
+                        start=Polyhedron.from_dict(record["start"]),
                         q=stored[prefix + "q"],
                         visits=stored[prefix + "visits"],
                         episode_lengths=stored[prefix + "episode_lengths"],
@@ -944,14 +997,15 @@ class QuantizedResult:
         )
 
 
-def settings_dict(settings: LearningSettings) -> dict[str, Any]:
+def settings_dict(settings: QuantizedSettings) -> dict[str, Any]:
+    """The settings as stored with a result (:attr:`QuantizedResult.settings`)."""
     return {name: getattr(settings, name) for name in settings.__dataclass_fields__}
 
 
 def learn(
     problem: QuantizedProblem,
     seeds: Sequence[int],
-    settings: LearningSettings = LearningSettings(),
+    settings: QuantizedSettings = QuantizedSettings(),
     levels: int | None = None,
     progress: Callable[[LevelResult], None] | None = None,
 ) -> QuantizedResult:
@@ -961,7 +1015,7 @@ def learn(
       problem: the problem.
       seeds: one seed per run; run ``b`` uses ``fold_in(key(seeds[b]), level)`` on each level.
       settings: the same for every level; ``settings.carry_over`` starts a finer level from the
-        coarser level's values (:func:`carry_over`), else from zero.
+        coarser level's values (:func:`carry_over_nearest`), else from zero.
       levels: learn only the first ``levels`` levels (all by default).
       progress: called with each level's result when it is done.
 
@@ -975,8 +1029,8 @@ def learn(
         keys = jax.vmap(lambda k, j=j: jax.random.fold_in(k, j))(base)
         q_init = None
         if j > 0 and settings.carry_over:
-            q_init = carry_over(problem, j, records[-1].q)
-        record = learn_level(problem, j, keys, settings, q_init)
+            q_init = carry_over_nearest(problem, j, records[-1].q)
+        record = learn_quantized_level(problem, j, keys, settings, q_init)
         records.append(record)
         if progress is not None:
             progress(record)

@@ -1,13 +1,15 @@
-"""The short Markdown report of a run directory, and the summary table printed at the end."""
+"""The short Markdown report of an MGAP run directory, and the summary table printed at the
+end."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from mgap_jax.reproduction import reference
 from mgap_jax.runs import results as results_module
+from mgap_jax.runs.records import Result
 
 
 def _box(lower, upper, digits: int = 4) -> str:
@@ -23,7 +25,7 @@ def _median_range(values: Sequence[float], fmt: str) -> str:
     return f"{mid} ({low}-{high})"
 
 
-def table_rows(result: results_module.Result) -> list[tuple[str, ...]]:
+def table_rows(result: Result) -> list[tuple[str, ...]]:
     """Rows ``(level, roi, box, episodes, success, policy change, stopped by)`` over runs."""
     rows = []
     for level in result.levels:
@@ -46,7 +48,7 @@ def table_rows(result: results_module.Result) -> list[tuple[str, ...]]:
 _HEADER = ("level", "ROI", "region", "episodes", "success", "policy change", "stopped by")
 
 
-def text_table(result: results_module.Result) -> str:
+def text_table(result: Result) -> str:
     """A plain-text table of the levels and regions, and the totals, for the terminal."""
     rows = [_HEADER] + table_rows(result)
     widths = [max(len(r[i]) for r in rows) for i in range(len(_HEADER))]
@@ -57,7 +59,7 @@ def text_table(result: results_module.Result) -> str:
     return "\n".join(lines)
 
 
-def _totals(result: results_module.Result) -> list[str]:
+def _totals(result: Result) -> list[str]:
     summary = results_module.summary(result)
     runs = summary.get("runs", [summary])
     used = [r["episodes_used"] for r in runs]
@@ -100,9 +102,10 @@ def _ga_totals(runs: Sequence[dict]) -> list[str]:
     return out
 
 
-def markdown(result: results_module.Result, figures: Sequence[str] = ()) -> str:
-    """``report.md``: what ran, the level/region table, the totals and the figures."""
-    summary = results_module.summary(result)
+def markdown(result: Result, summary: Mapping[str, Any], figures: Sequence[str] = ()) -> str:
+    """``report.md`` of an MGAP run: what ran, the level/region table, the totals, the
+    comparison with the dissertation where ``summary`` carries one (``dissertation``, added by
+    the reproduction layer) and the figures."""
     lines = [
         f"# {result.config.name or summary['problem']}: Q + {' + '.join(summary['components'])}",
         "",
@@ -115,7 +118,7 @@ def markdown(result: results_module.Result, figures: Sequence[str] = ()) -> str:
     lines.append("")
     lines.extend(f"- {line}" for line in _totals(result))
     lines.append("")
-    lines.extend(reference.markdown_lines(summary.get("dissertation"),
+    lines.extend(dissertation_lines(summary.get("dissertation"),
                                           result.problem.get("state_units", ())))
     if figures:
         lines.append("## Figures")
@@ -123,3 +126,46 @@ def markdown(result: results_module.Result, figures: Sequence[str] = ()) -> str:
         lines.extend(f"![{name}]({name})" for name in figures)
         lines.append("")
     return "\n".join(lines)
+
+
+def _box_text(box: Sequence[Sequence[float]]) -> str:
+    return " x ".join(f"{lo:g}-{hi:g}" for lo, hi in box)
+
+
+def dissertation_lines(comparison: Mapping[str, Any] | None,
+                       units: Sequence[str] = ()) -> list[str]:
+    """The report's "Against the dissertation" section, from the ``dissertation`` block of a
+    summary (:func:`mgap_jax.reproduction.dissertation.annotate`): the regions, then each count
+    (``{"dissertation": ..., "this_run": ...}``) in the block's order."""
+    if not comparison:
+        return []
+    lines = ["## Against the dissertation", "", f"Source: {comparison['source']}.", ""]
+    unit = f" ({' x '.join(units)})" if units else ""
+    if "regions" in comparison:
+        lines += [f"| level | dissertation's regions{unit} | this run's regions |",
+                  "|---|---|---|"]
+        for number, entry in sorted(comparison["regions"].items()):
+            theirs = "; ".join(_box_text(b) for b in entry["dissertation"]) or "-"
+            ours = "; ".join(_box_text(b) for b in entry["this_run"]) or "none"
+            lines.append(f"| {number} | {theirs} | {ours} |")
+        lines.append("")
+    counted = [k for k, v in comparison.items() if k != "regions" and isinstance(v, Mapping)
+               and "this_run" in v]
+    if counted:
+        lines += ["| figure | dissertation | this run (median) |", "|---|---|---|"]
+        for key in counted:
+            ours = comparison[key]["this_run"]
+            lines.append(f"| {key.replace('_', ' ')} | {comparison[key]['dissertation']:g} | "
+                         f"{'-' if ours is None else format(ours, 'g')} |")
+        lines.append("")
+    for level, spans in sorted(comparison.get("pseudo_goals", {}).items()):
+        text = "; ".join(f"{name} {', '.join(f'{lo:g}-{hi:g}' for lo, hi in intervals)}"
+                         for name, intervals in spans.items())
+        lines.append(f"- level-{level} pseudo-goals lie at {text}")
+    if comparison.get("pseudo_goals"):
+        lines.append("")
+    if "outcome" in comparison:
+        lines += [f"The dissertation: {comparison['outcome']}.", ""]
+    if "note" in comparison:
+        lines += [comparison["note"], ""]
+    return lines

@@ -1,6 +1,6 @@
 """Figures of a run (Lampton 2009, SPEC 5 and 6.4), written as PNG files into a run directory.
 
-:func:`draw_all` writes every figure that applies to a :class:`~mgap_jax.runs.results.Result`:
+:func:`draw_all` writes every figure that applies to a :class:`~mgap_jax.runs.records.Result`:
 
 - ``success.png``: Monte-Carlo success against cumulative episodes, the levels one after another
   with their boundaries dashed (Fig. 64, 68); one curve per region; with several runs the median
@@ -37,7 +37,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import MaxNLocator
 
+from mgap_jax.core import controller
 from mgap_jax.core.grids import Grid
+from mgap_jax.envs import naca, wing
 
 DPI = 120
 
@@ -57,13 +59,15 @@ _HALO = [path_effects.withStroke(linewidth=2.6, foreground="white")]
 # ------------------------------------------------------------------------------------ helpers
 
 
-def _new_figure(size: tuple[float, float] = (8.0, 4.8)) -> Figure:
+def new_figure(size: tuple[float, float] = (8.0, 4.8)) -> Figure:
+    """A figure of ``size`` inches on the Agg canvas (no display, no global pyplot state)."""
     figure = Figure(figsize=size, dpi=DPI, layout="constrained")
     FigureCanvasAgg(figure)
     return figure
 
 
-def _save(figure: Figure, path: str | Path) -> Path:
+def save_figure(figure: Figure, path: str | Path) -> Path:
+    """Write ``figure`` as a PNG at ``path`` (parents created) and release it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=DPI, format="png")
@@ -255,7 +259,7 @@ def _nan_reduce(function: Callable, values: np.ndarray) -> np.ndarray:
 
 def _draw_history(result, path, key: str, quantity: str, threshold: tuple[float, str] | None):
     layout = history_curves(result, key)
-    figure = _new_figure((8.6, 4.8))
+    figure = new_figure((8.6, 4.8))
     ax = figure.add_subplot()
     for n, curve in enumerate(layout.curves):
         colour = f"C{n % 10}"
@@ -290,7 +294,7 @@ def _draw_history(result, path, key: str, quantity: str, threshold: tuple[float,
                 "(over the runs still learning at each pause; band: min-max; "
                 "levels laid out by the longest run)")
     ax.set_title(_title(result, what), fontsize=10, pad=16)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def draw_success(result, path: str | Path) -> Path:
@@ -374,7 +378,7 @@ def value_figure(result, run: int = 0) -> Figure:
     values = [np.max(_region_q(r, run), axis=-1) for r in regions]
     finite = np.concatenate([v[np.isfinite(v)] for v in values] or [np.zeros(1)])
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    figure = _new_figure((7.4, 6.0))
+    figure = new_figure((7.4, 6.0))
     ax = figure.add_subplot()
     mesh = None
     for z, (region, v) in enumerate(zip(regions, values, strict=True)):
@@ -397,7 +401,7 @@ def policy_figure(result, run: int = 0) -> Figure:
     palette = _action_palette(n_actions)
     cmap = ListedColormap(palette)
     norm = BoundaryNorm(np.arange(-1.5, n_actions), cmap.N)
-    figure = _new_figure((7.0, 6.2))
+    figure = new_figure((7.0, 6.2))
     ax = figure.add_subplot()
     any_tie = False
     for z, region in enumerate(regions):
@@ -457,12 +461,12 @@ def _require_2d(result, what: str) -> None:
 
 def draw_value(result, path: str | Path, run: int = 0) -> Path:
     """``value.png`` of a 2-D result."""
-    return _save(value_figure(result, run), path)
+    return save_figure(value_figure(result, run), path)
 
 
 def draw_policy(result, path: str | Path, run: int = 0) -> Path:
     """``policy.png`` of a 2-D result."""
-    return _save(policy_figure(result, run), path)
+    return save_figure(policy_figure(result, run), path)
 
 
 def draw_value_and_policy(result, path: str | Path, run: int = 0) -> list[Path]:
@@ -484,7 +488,7 @@ def draw_visits(result, path: str | Path, run: int = 0) -> Path:
     ndim = _ndim(result)
     if ndim < 2:
         raise ValueError("visits map: drawn for problems of two or more state variables")
-    figure = _new_figure((7.2, 6.2))
+    figure = new_figure((7.2, 6.2))
     ax = figure.add_subplot()
     handles = []
     for level in sorted(result.levels, key=lambda lv: lv.level):
@@ -519,7 +523,7 @@ def draw_visits(result, path: str | Path, run: int = 0) -> Path:
     where = f" (x-y projection of {ndim}-D)" if ndim > 2 else ""
     ax.set_title(_title(result, f"Visited states and regions{where} ({_runs_note(result, run)})"),
                  fontsize=10)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 # ------------------------------------------------------------------------------ updraft field
@@ -546,15 +550,9 @@ def _velocity_levels(low: float, high: float) -> np.ndarray:
     return levels if len(levels) >= 2 else np.array([low, high])
 
 
-def draw_updraft_field(result, path: str | Path, problem=None, resolution: int = 201) -> Path:
-    """``updraft_field.png``: the vertical velocity ``w`` over x-y with centres and ROI boxes.
-
-    ``problem`` is the thermal problem; by default it is rebuilt from ``result.config``.
-    """
-    if problem is None:
-        from mgap_jax.runs import driver
-
-        problem = driver.build_problem(result.config)
+def draw_updraft_field(result, path: str | Path, problem, resolution: int = 201) -> Path:
+    """``updraft_field.png``: the vertical velocity ``w`` over x-y with centres and ROI boxes;
+    ``problem`` is the thermal problem the result was learned on."""
     ndim = _ndim(result)
     lower = np.asarray(result.problem.get("lower", problem.lower), dtype=np.float64)
     upper = np.asarray(result.problem.get("upper", problem.upper), dtype=np.float64)
@@ -567,7 +565,7 @@ def draw_updraft_field(result, path: str | Path, problem=None, resolution: int =
         points = np.concatenate([points, np.full((points.shape[0], 1), height)], axis=-1)
     w = np.asarray(problem.features(points)["metric"], dtype=np.float64).reshape(gx.shape)
 
-    figure = _new_figure((7.4, 6.2))
+    figure = new_figure((7.4, 6.2))
     ax = figure.add_subplot()
     low, high = float(np.nanmin(w)), float(np.nanmax(w))
     if high - low > 1e-12:
@@ -598,27 +596,22 @@ def draw_updraft_field(result, path: str | Path, problem=None, resolution: int =
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.1), ncols=3,
                   fontsize=8, frameon=False)
     ax.set_title(_title(result, f"Updraft field at z = {height:g} m"), fontsize=10)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 # ----------------------------------------------------------------------------------- draw_all
 
 
-def greedy_episode(result, problem=None, run: int = 0):
+def greedy_episode(result, problem, run: int = 0):
     """A greedy episode of the final controller from the level-1 start farthest from the goal
     (in the primary metric): ``(problem, points (T + 1, N), coefficients along it, success)``."""
-    from mgap_jax.core import controller as controller_module
-    from mgap_jax.runs import driver
-
-    if problem is None:
-        problem = driver.build_problem(result.config)
     first = result.levels[0].regions[0]
     vertices = first.grid.vertices()
     metric = np.asarray(problem.features(vertices)["metric"])
     candidates = np.flatnonzero(~first.goal)
     start = vertices[candidates[np.argmax(np.abs(metric[candidates] - problem.goal.value))]]
     source = "approximation" if all(r.q_approx is not None for r in result.regions) else "table"
-    control = controller_module.Controller.from_result(result, source=source)
+    control = controller.Controller.from_result(result, source=source)
     points, success = control.path(start, run=run)
     return problem, points, problem.coefficients(points), success
 
@@ -627,7 +620,7 @@ def _episode_figure(result, problem, points, coefficients, success, run: int):
     """The frame of a greedy episode: a shape panel (returned, for the caller to draw), the
     state progression and the primary metric against the goal band of the last level."""
     n_states = points.shape[1]
-    figure = _new_figure((3.2 * (n_states + 3), 4.2))
+    figure = new_figure((3.2 * (n_states + 3), 4.2))
     axes = figure.subplots(1, n_states + 2, width_ratios=[2.2] + [1.0] * (n_states + 1))
     steps = np.arange(len(points))
     for i, name in enumerate(problem.state_names):
@@ -654,11 +647,9 @@ def _episode_figure(result, problem, points, coefficients, success, run: int):
     return figure, axes[0]
 
 
-def airfoil_episode_figure(result, problem=None, run: int = 0) -> Figure:
+def airfoil_episode_figure(result, problem, run: int = 0) -> Figure:
     """The airfoil's initial and final shapes and the state and coefficient progression of a
     greedy episode (Fig. 30-31, 46-47)."""
-    from mgap_jax.envs import naca
-
     problem, points, coefficients, success = greedy_episode(result, problem, run)
     figure, ax = _episode_figure(result, problem, points, coefficients, success, run)
     params = problem.parameters(points[[0, -1]])
@@ -676,11 +667,9 @@ def airfoil_episode_figure(result, problem=None, run: int = 0) -> Figure:
     return figure
 
 
-def wing_episode_figure(result, problem=None, run: int = 0) -> Figure:
+def wing_episode_figure(result, problem, run: int = 0) -> Figure:
     """The wing's initial and final planforms (top view, root leading edge at the origin) and
     the state and CL/CD progression of a greedy episode."""
-    from mgap_jax.envs import wing
-
     problem, points, coefficients, success = greedy_episode(result, problem, run)
     figure, ax = _episode_figure(result, problem, points, coefficients, success, run)
     params = problem.parameters(points[[0, -1]])
@@ -699,14 +688,14 @@ def wing_episode_figure(result, problem=None, run: int = 0) -> Figure:
     return figure
 
 
-def draw_airfoil_episode(result, path: str | Path, problem=None) -> Path:
+def draw_airfoil_episode(result, path: str | Path, problem) -> Path:
     """``airfoil_episode.png``: :func:`airfoil_episode_figure`."""
-    return _save(airfoil_episode_figure(result, problem), path)
+    return save_figure(airfoil_episode_figure(result, problem), path)
 
 
-def draw_wing_episode(result, path: str | Path, problem=None) -> Path:
+def draw_wing_episode(result, path: str | Path, problem) -> Path:
     """``wing_episode.png``: :func:`wing_episode_figure`."""
-    return _save(wing_episode_figure(result, problem), path)
+    return save_figure(wing_episode_figure(result, problem), path)
 
 
 def q_evolution_figure(result, run: int = 0, action: int | None = None) -> Figure:
@@ -725,7 +714,7 @@ def q_evolution_figure(result, run: int = 0, action: int | None = None) -> Figur
     xx, yy = np.meshgrid(x, y, indexing="ij")
     columns = 2 if len(counts) == 4 else min(len(counts), 3)
     rows = -(-len(counts) // columns)
-    figure = _new_figure((4.6 * columns, 3.9 * rows))
+    figure = new_figure((4.6 * columns, 3.9 * rows))
     values = region.q_snapshots[:, run, :, action]
     finite = values[np.isfinite(values)]
     low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
@@ -746,19 +735,25 @@ def q_evolution_figure(result, run: int = 0, action: int | None = None) -> Figur
 
 
 def draw_q_evolution(result, path: str | Path, run: int = 0) -> Path:
-    return _save(q_evolution_figure(result, run), path)
+    return save_figure(q_evolution_figure(result, run), path)
 
 
-_DRAWERS: dict[str, Callable] = {
+#: The figures every run may have: ``name -> draw(result, path)``.
+GENERIC_FIGURES: dict[str, Callable] = {
     "success.png": draw_success,
     "policy_change.png": draw_policy_change,
     "value.png": draw_value,
     "policy.png": draw_policy,
     "visits.png": draw_visits,
+    "q_evolution.png": draw_q_evolution,
+}
+
+#: The drawers of the figures a problem names in its ``figures`` attribute (its hook):
+#: ``name -> draw(result, path, problem)``.
+PROBLEM_FIGURES: dict[str, Callable] = {
     "updraft_field.png": draw_updraft_field,
     "airfoil_episode.png": draw_airfoil_episode,
     "wing_episode.png": draw_wing_episode,
-    "q_evolution.png": draw_q_evolution,
 }
 
 
@@ -767,7 +762,7 @@ def section_figure(nodes: np.ndarray, cp: np.ndarray, values: dict, title: str =
     nodes = np.asarray(nodes)
     mid = 0.5 * (nodes[1:] + nodes[:-1])
     half = len(mid) // 2  # the lower surface first (trailing edge to leading edge)
-    figure = _new_figure((7.5, 6.0))
+    figure = new_figure((7.5, 6.0))
     top, bottom = figure.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     bottom.plot(nodes[:, 0], nodes[:, 1], "k-", lw=1)
     bottom.fill(nodes[:, 0], nodes[:, 1], color="0.85")
@@ -787,11 +782,12 @@ def section_figure(nodes: np.ndarray, cp: np.ndarray, values: dict, title: str =
 
 
 def draw_section(nodes, cp, values: dict, path: str | Path, title: str = "") -> Path:
-    return _save(section_figure(nodes, cp, values, title), path)
+    return save_figure(section_figure(nodes, cp, values, title), path)
 
 
-def figure_names(result) -> list[str]:
-    """The file names of the figures that apply to ``result``, in drawing order."""
+def figure_names(result, problem) -> list[str]:
+    """The file names of the figures that apply to ``result`` of ``problem``, in drawing order:
+    the generic ones its dimension allows, then the problem's own (``problem.figures``)."""
     ndim = _ndim(result)
     names = ["success.png", "policy_change.png"]
     if ndim == 2:
@@ -800,17 +796,16 @@ def figure_names(result) -> list[str]:
             names.append("q_evolution.png")
     if ndim >= 2:
         names.append("visits.png")
-    if result.problem.get("name") == "thermal":
-        names.append("updraft_field.png")
-    if result.problem.get("name") == "airfoil":
-        names.append("airfoil_episode.png")
-    if result.problem.get("name") == "wing":
-        names.append("wing_episode.png")
-    return names
+    unknown = [n for n in problem.figures if n not in PROBLEM_FIGURES]
+    if unknown:
+        raise ValueError(f"{type(problem).__name__}.figures: no drawer for {unknown} (known: "
+                         f"{sorted(PROBLEM_FIGURES)})")
+    return names + list(problem.figures)
 
 
-def draw_all(result, directory: str | Path, *, strict: bool = False) -> list[str]:
-    """Write every figure that applies to ``result`` into ``directory``; returns the names written.
+def draw_all(result, directory: str | Path, problem, *, strict: bool = False) -> list[str]:
+    """Write every figure that applies to ``result`` of ``problem`` (the problem it was learned
+    on, which the caller builds) into ``directory``; returns the names written.
 
     A figure that fails is skipped with a warning (the run's tables are worth more than one
     picture) unless ``strict``, which raises.
@@ -818,9 +813,12 @@ def draw_all(result, directory: str | Path, *, strict: bool = False) -> list[str
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for name in figure_names(result):
+    for name in figure_names(result, problem):
         try:
-            _DRAWERS[name](result, directory / name)
+            if name in PROBLEM_FIGURES:
+                PROBLEM_FIGURES[name](result, directory / name, problem)
+            else:
+                GENERIC_FIGURES[name](result, directory / name)
         except Exception as error:
             if strict:
                 raise

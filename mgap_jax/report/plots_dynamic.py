@@ -23,7 +23,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 
 from mgap_jax.core import quantized
-from mgap_jax.report.plots import _new_figure, _save
+from mgap_jax.report.plots import new_figure, save_figure
 
 #: Table X: the colour of a negative and of a positive force.
 NEGATIVE_COLOUR, POSITIVE_COLOUR = "blue", "red"
@@ -52,7 +52,7 @@ def time_history(
     """
     time = np.asarray(time)
     force = np.asarray(force, np.float64)
-    figure = _new_figure((8.0, 9.0))
+    figure = new_figure((8.0, 9.0))
     axes = figure.subplots(5, 1, sharex=True)
     series = [
         (theta, "theta (deg)"),
@@ -78,7 +78,7 @@ def time_history(
         twin.set_yticks(np.unique(level[level > 0]) if np.any(level > 0) else [1])
     if title:
         figure.suptitle(title)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def phase_diagram(
@@ -103,7 +103,7 @@ def phase_diagram(
       ``path``.
     """
     theta, theta_dot = np.asarray(theta), np.asarray(theta_dot)
-    figure = _new_figure((6.4, 5.2))
+    figure = new_figure((6.4, 5.2))
     ax = figure.subplots()
     ax.plot(theta, theta_dot, linewidth=0.8, color="tab:blue", label="trajectory")
     ax.plot(theta[:1], theta_dot[:1], "o", color="tab:blue", markersize=4, label="start")
@@ -141,7 +141,7 @@ def phase_diagram(
     ax.legend(loc="upper right", fontsize="small")
     if title:
         ax.set_title(title)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 class MapLayer(NamedTuple):
@@ -207,7 +207,7 @@ def value_policy_maps(
     Returns:
       ``path``.
     """
-    figure = _new_figure((12.0, 5.0))
+    figure = new_figure((12.0, 5.0))
     value_ax, policy_ax = figure.subplots(1, 2)
     finite = [layer.value[layer.inside & np.isfinite(layer.value)] for layer in layers]
     values = np.concatenate(finite) if finite else np.zeros(0)
@@ -267,7 +267,7 @@ def value_policy_maps(
     )
     if title:
         figure.suptitle(title)
-    return _save(figure, path)
+    return save_figure(figure, path)
 
 
 def trajectory_figures(

@@ -4,7 +4,7 @@
 image of the solved half mirrored across ``y = 0``) with every panel coloured by its pressure
 coefficient and a colour bar, and the spanwise load ``c cl / c_ref`` against ``y`` from the panel
 pressures and from the wake circulation (Kutta-Joukowski). Drawn on a
-:class:`matplotlib.figure.Figure` with the Agg canvas (:func:`mgap_jax.report.plots._new_figure`),
+:class:`matplotlib.figure.Figure` with the Agg canvas (:func:`mgap_jax.report.plots.new_figure`),
 never
 through ``pyplot``.
 """
@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.collections import PolyCollection
 
-from mgap_jax.report.plots import _new_figure, _save
+from mgap_jax.envs import wingmesh
+from mgap_jax.report.plots import new_figure, save_figure
 
 __all__ = ["draw_wing"]
 
@@ -33,8 +34,6 @@ def draw_wing(result, path: str | Path, *, span: float, root_chord: float, tip_c
     was computed from (as :func:`panel3d.coefficients` takes them), from which the panels are
     rebuilt for drawing. ``title`` replaces the default title (the coefficients).
     """
-    from mgap_jax.envs import wingmesh
-
     if result.cp is None:
         raise ValueError("result: expected a solution with cp (with_cp=True)")
     cp = np.asarray(result.cp, np.float64)
@@ -50,7 +49,7 @@ def draw_wing(result, path: str | Path, *, span: float, root_chord: float, tip_c
     image = planform * np.array([-1.0, 1.0])
     values = cp[:, n_chord:].reshape(-1)
 
-    figure = _new_figure((12.0, 5.0))
+    figure = new_figure((12.0, 5.0))
     left, right = figure.subplots(1, 2, width_ratios=(1.4, 1.0))
     panels = PolyCollection(np.concatenate([planform, image]), array=np.tile(values, 2),
                             cmap="viridis", edgecolors="0.3", linewidths=0.3)
@@ -81,4 +80,4 @@ def draw_wing(result, path: str | Path, *, span: float, root_chord: float, tip_c
                  f"{sweep_deg:g} deg: CL {float(result.CL):.4f}, CDi {float(result.CDi):.5f}, "
                  f"CL/CDi {float(result.CL_CD):.2f}, Cm {float(result.Cm):.4f}")
     figure.suptitle(title, fontsize=10)
-    return _save(figure, path)
+    return save_figure(figure, path)

@@ -1,124 +1,21 @@
-"""What the dissertation reports for a preset, to show beside a run (SPEC-RESULTS).
+"""What the dissertation reports, per case: the one place its numbers are kept.
 
-``REFERENCES`` maps a preset name to the dissertation's figures for that case: where it comes
-from, the Regions Of Interest per level (as ``[[lower, upper], ...]`` per state, in the problem's
-units), the state counts, the episodes and a note on why a run of this package may differ.
-:func:`compare` lines a run's summary up against them.
+``REFERENCES`` maps a case (a preset's name, or a Ch. IV case's) to the dissertation's figures for
+it: where they come from, the Regions Of Interest per level (as ``[[lower, upper], ...]`` per
+state, in the problem's units), the state counts, the episodes, the choices of the GA and a note
+on why a run of this package may differ. The reproduction reads them through a case's checks
+(:mod:`mgap_jax.reproduction.cases`, ``Check.ref``) and the SPEC-RESULTS rows
+(:mod:`mgap_jax.reproduction.spec`, whose text is filled in from here).
+
+:func:`compare` and :func:`for_name` make the dissertation's block of a single
+run's ``summary.json`` (:mod:`mgap_jax.reproduction.dissertation`); the report layer writes
+that block into the run's ``report.md`` (:func:`mgap_jax.report.markdown.dissertation_lines`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
-
-# ----------------------------------------------------------------------------- SPEC-RESULTS rows
-
-@dataclass(frozen=True)
-class SpecRow:
-    """One row (or stated figure) of ``SPEC-RESULTS.md``."""
-
-    key: str
-    chapter: str
-    text: str
-
-
-SPEC_ROWS: tuple[SpecRow, ...] = (
-    SpecRow("ch4/quadratic-exact", "ch4",
-            "2x^2 + x - 3, exact: 0111001 (spline, 11 knots), fitness 6.48e-29"),
-    SpecRow("ch4/quadratic-noisy", "ch4",
-            "2x^2 + x - 3, noise sd 0.001: 0000010 (polynomial, degree 2), fitness 1.34e-26 "
-            "(as printed)"),
-    SpecRow("ch4/rosenbrock-exact", "ch4",
-            "Rosenbrock, exact: 0000100 (polynomial, degree 4), fitness 2.23e-23"),
-    SpecRow("ch4/rosenbrock-noisy", "ch4",
-            "Rosenbrock, noise sd 0.001: 0001111 (polynomial, degree 15), fitness 9.03e-7"),
-    SpecRow("ch4/generations", "ch4", "Runs stopped after 51 generations"),
-    SpecRow("ch7/aag", "ch7",
-            "AAG controller: |theta| <= 0.3 deg within 5 s, |theta_d| < 0.5 deg/s for the rest "
-            "of 300 s (6000 steps)"),
-    SpecRow("ch7/q", "ch7",
-            "Q-only controller: balances within |theta| <= 2 deg but oscillates between about "
-            "-1 and +2 deg with theta_d near 8 deg/s"),
-    SpecRow("ch8/q-cl", "ch8",
-            "Q, cl >= 0.4 (alpha 2): 4131 vertices at h = 0.1; 5000 episodes; 90 % success by "
-            "1600, ~100 % by 2600"),
-    SpecRow("ch8/q-cd", "ch8",
-            "Q, cl >= 0.4, cd <= 0.003: 5000 episodes; 90 % by 600, ~100 % by 2000"),
-    SpecRow("ch8/q-cm", "ch8",
-            "Q, + cm_le <= 0.87: 5000 episodes; 90 % by 1400, ~100 % by 1600; two goal regions"),
-    SpecRow("ch8/spacing", "ch8",
-            "Q, spacing study (Table XX): non-goal states 3379 / 530 / 153 / 45 at h = 0.1 / "
-            "0.25 / 0.5 / 1.0; annealed epsilon best: 96-100 % within 200 (h = 1) to 800 "
-            "(h = 0.1) episodes"),
-    SpecRow("ch8/4-states", "ch8", "Q, 4 states: 10000 episodes; 92-96 % success for the four "
-            "goals"),
-    SpecRow("ch8/aag-restart", "ch8",
-            "AAG, restart per level, sparse reward: 90000 episodes; fails (stuck regions)"),
-    SpecRow("ch8/aag", "ch8",
-            "AAG, kept knowledge, gradient reward: 8881 / 100651 states (35524 / 402604 pairs); "
-            "15000 episodes; levels 1-2 converge within 400, level 3 > 98 % after about 1200; "
-            "final > 99 %"),
-    SpecRow("ch8/aag-pc", "ch8",
-            "AAG + PC: 8129 / 100651 states; 10800 / 15000 episodes (28 % fewer); level 1 at "
-            "100 % within 200 but dpi kept it to 5000"),
-    SpecRow("ch8/mgap", "ch8",
-            "MGAP: 8600 / 15000 episodes (42.6 % fewer); levels of 2400, 1200 and 5000 episodes "
-            "(level 2 ended at episode 3600); 100 %, 100 % and 96 % success at their ends"),
-    SpecRow("ch8/mgap-genomes", "ch8",
-            "MGAP bit strings (Table XXX): level 1 all 1001111 (linear RBF, 289 centres); level "
-            "2 1001111 twice and 1011111 twice (linear and cubic RBF); level 3 cubic RBFs with "
-            "256 or 289 centres"),
-    SpecRow("ch8/mgap-storage", "ch8",
-            "MGAP stored numbers (Table XXXI): 1635 (final approximation) vs 32516 pairs (95 % "
-            "less); 3947 for all levels (87 % less)"),
-    SpecRow("ch8/ridge", "ch8",
-            "The cl = 0.3 ridge lies at a camber of about 2.4 % along the whole thickness range "
-            "(Ch. VIII.2-4)"),
-    SpecRow("ch8/aag-pc-pairs", "ch8", "AAG + PC: 32516 / 402604 state-action pairs "
-            "(Table XXIX)"),
-    SpecRow("ch8/regions", "ch8",
-            "Regions: level 2 thickness 10-18 %, camber 2.0-3.0 %; level 3 camber 2.1-2.5 %"),
-    SpecRow("ch9/aag-pc", "ch9",
-            "Wing AAG + PC: 927 / 69615 states (7416 / 556920 pairs); 2200 / 15000 episodes "
-            "(85 %)"),
-    SpecRow("ch9/ga-pc", "ch9",
-            "Wing GA + PC, level 1, gene <= 6: 800 / 5000 episodes (84 %); linear RBFs with 4096 "
-            "(six actions) or 1296 (two) centres (Table XXXVI); 100 % success"),
-    SpecRow("ch10/one-pc", "ch10", "One thermal 2-D, PC: 800 / 5000 episodes"),
-    SpecRow("ch10/one-aag-pc", "ch10",
-            "One thermal 2-D, AAG + PC: 2539 / 251001 states, 10156 / 1004004 pairs (Table "
-            "XLI); 1600 / 15000 episodes (89 %)"),
-    SpecRow("ch10/one-mgap", "ch10",
-            "One thermal 2-D, MGAP: 2783 states; 2400 / 15000 episodes (84 %); regions 0-200 x "
-            "500-700 m (level 2), 40-140 x 540-640 m (level 3); 100 % success"),
-    SpecRow("ch10/one-mgap-storage", "ch10",
-            "One thermal 2-D, MGAP (Tables XLII, XLIII): level 1 mostly linear RBFs, final cubic;"
-            " 1362 vs 11132 (87 % less); all levels 3839 (65 % less)"),
-    SpecRow("ch10/five-pc", "ch10", "Five thermals 2-D, PC: 1200 / 5000 episodes"),
-    SpecRow("ch10/five-aag-pc", "ch10",
-            "Five thermals 2-D, AAG + PC: 7845 / 251001 states, 31380 / 1004004 pairs (Table "
-            "XLIV); 5600 / 90000 episodes (93.7 %): level 1 1400, level 2 5 x 600, level 3 3 x "
-            "400"),
-    SpecRow("ch10/several-mgap", "ch10",
-            "Several thermals 2-D, MGAP: 10796 states; 5000 / 85000 episodes (94 %): 1400, "
-            "4 x 600, 3 x 400; level 2 > 98 %, level 3 converges almost immediately"),
-    SpecRow("ch10/several-mgap-storage", "ch10",
-            "Several thermals 2-D, MGAP (Tables XLVII, XLVIII): cubic RBFs; 1280 vs 43184 pairs "
-            "(97 % less); all levels 3683 (91 % less)"),
-    SpecRow("ch10/thermals", "ch10",
-            "Thermal positions (Tables XLV, XLIX, LIII) and those refined to level 3: (a), (b), "
-            "(d) of five (XLV); (a), (b), (c) of four, (c) two merged centres (XLIX); (c), (d) of "
-            "four, (b) two merged centres (LIII)"),
-    SpecRow("ch10/3d-aag-pc", "ch10",
-            "Several thermals 3-D, AAG + PC: 4679 / 62197 states, 28074 / 373182 pairs (Table "
-            "LII); 6600 / 80000 episodes (91.8 %): 2200, 4 x 800, 2 x 600"),
-    SpecRow("ch10/3d-ga-pc", "ch10",
-            "Several thermals 3-D, GA + PC (Table LV): 100 % success within 600 episodes, PC "
-            "stopped at 1600 of 5000 (68 %); four actions linear interpolation on 16^3 nodes, "
-            "two linear RBFs"),
-)
-
 
 # ----------------------------------------------------------------------------- per preset
 
@@ -486,10 +383,6 @@ def for_name(name: str) -> dict[str, Any] | None:
     return REFERENCES.get(name)
 
 
-def _box_text(box: Sequence[Sequence[float]]) -> str:
-    return " x ".join(f"{lo:g}-{hi:g}" for lo, hi in box)
-
-
 def compare(summary: Mapping[str, Any]) -> dict[str, Any] | None:
     """The run's regions and counts beside the dissertation's, for ``summary.json``."""
     ref = for_name(summary.get("name", ""))
@@ -517,51 +410,4 @@ def compare(summary: Mapping[str, Any]) -> dict[str, Any] | None:
     for key in ("outcome", "note"):
         if key in ref:
             out[key] = ref[key]
-    return out
-
-
-def markdown_lines(comparison: Mapping[str, Any] | None, units: Sequence[str] = ()) -> list[str]:
-    """The report's "Against the dissertation" section."""
-    if not comparison:
-        return []
-    lines = ["## Against the dissertation", "", f"Source: {comparison['source']}.", ""]
-    unit = f" ({' x '.join(units)})" if units else ""
-    if "regions" in comparison:
-        lines += [f"| level | dissertation's regions{unit} | this run's regions |",
-                  "|---|---|---|"]
-        for number, entry in sorted(comparison["regions"].items()):
-            theirs = "; ".join(_box_text(b) for b in entry["dissertation"]) or "-"
-            ours = "; ".join(_box_text(b) for b in entry["this_run"]) or "none"
-            lines.append(f"| {number} | {theirs} | {ours} |")
-        lines.append("")
-    counted = [k for k in _COUNTS if k in comparison]
-    if counted:
-        lines += ["| figure | dissertation | this run (median) |", "|---|---|---|"]
-        for key in counted:
-            ours = comparison[key]["this_run"]
-            lines.append(f"| {key.replace('_', ' ')} | {comparison[key]['dissertation']:g} | "
-                         f"{'-' if ours is None else format(ours, 'g')} |")
-        lines.append("")
-    for level, spans in sorted(comparison.get("pseudo_goals", {}).items()):
-        text = "; ".join(f"{name} {', '.join(f'{lo:g}-{hi:g}' for lo, hi in intervals)}"
-                         for name, intervals in spans.items())
-        lines.append(f"- level-{level} pseudo-goals lie at {text}")
-    if comparison.get("pseudo_goals"):
-        lines.append("")
-    if "outcome" in comparison:
-        lines += [f"The dissertation: {comparison['outcome']}.", ""]
-    if "note" in comparison:
-        lines += [comparison["note"], ""]
-    return lines
-
-
-def spans(values: Sequence[float], mask: Sequence[bool], step: float) -> list[list[float]]:
-    """The runs of grid ``values`` (spacing ``step``) where ``mask`` holds, as intervals."""
-    chosen = sorted({round(float(v), 9) for v, m in zip(values, mask, strict=True) if m})
-    out: list[list[float]] = []
-    for v in chosen:
-        if out and v - out[-1][1] <= step * (1 + 1e-6):
-            out[-1][1] = v
-        else:
-            out.append([v, v])
     return out

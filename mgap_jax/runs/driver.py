@@ -15,6 +15,10 @@ budget, and the pauses only record the success curve); ``aag.enabled`` switches 
 it there is one level). With ``ga.enabled`` the GA's approximations of the action tables
 (:class:`mgap_jax.core.ga_policy.GAPolicy`) are the pause's :class:`PolicySource`; any other source
 can be plugged in the same way.
+
+:func:`run` is the one entry point for every problem: a quantized problem (the pendulum,
+:class:`mgap_jax.core.quantized.QuantizedProblem`) has no grid of vertices to move on, no regions
+and no pauses, and goes through the quantized learner (:func:`mgap_jax.runs.dynamic.run`).
 """
 
 from __future__ import annotations
@@ -30,15 +34,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mgap_jax.config import Config, ConfigError, from_mapping
 from mgap_jax.core import controller as controller_module
 from mgap_jax.core import limits
 from mgap_jax.core import policy as pc
 from mgap_jax.core import qlearning as ql
 from mgap_jax.core import regions as roi
-from mgap_jax.config import Config, ConfigError
+from mgap_jax.core.ga_policy import GAPolicy
 from mgap_jax.core.grids import Grid
-from mgap_jax.core.problem import GridProblem
-from mgap_jax.runs.results import LevelRecord, RegionRecord, Result
+from mgap_jax.core.learning import Hyper, float_dtype, make_hyper
+from mgap_jax.core.problem import GridProblem, problem_section
+from mgap_jax.core.quantized import QuantizedProblem
+from mgap_jax.envs import PROBLEMS, airfoil, thermal, wing
+from mgap_jax.runs import dynamic
+from mgap_jax.runs.progress import Progress
+from mgap_jax.runs.records import LevelRecord, RegionRecord, Result
+
+#: What :func:`build_problem` builds: a grid problem (the airfoil, the wing, the thermals) or a
+#: quantized dynamic problem (the pendulum).
+Problem = GridProblem | QuantizedProblem
 
 
 class PolicySource(Protocol):
@@ -61,16 +75,9 @@ class _Region:
     q0: np.ndarray  # (B, V, A) initial action values
 
 
-class Progress(Protocol):
-    def level(self, level: int, n_regions: int, total_episodes: int) -> None: ...
-    def advance(self, episodes: int, success: float) -> None: ...
-    def close(self) -> None: ...
-
-
-def build_problem(config: Config) -> GridProblem:
-    """The problem named by ``config.problem``."""
-    from mgap_jax.envs import PROBLEMS
-
+def build_problem(config: Config) -> Problem:
+    """The problem named by ``config.problem``: a :class:`~mgap_jax.core.problem.GridProblem`,
+    or a :class:`~mgap_jax.core.quantized.QuantizedProblem` for the pendulum."""
     name = config.problem.get("name")
     if name not in PROBLEMS:
         raise ConfigError(
@@ -84,15 +91,10 @@ def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[flo
     from its ``[problem]`` table without building the problem (no physics, no tables): for the
     thermal, airfoil and wing problems; ``None`` for others. Errors in the table are the
     problem's own :class:`~mgap_jax.config.ConfigError`."""
-    from mgap_jax.config import from_mapping
-    from mgap_jax.core.problem import problem_section
-
     raw = config.problem
     name = raw.get("name")
     section = problem_section(raw)
     if name == "thermal":
-        from mgap_jax.envs import thermal
-
         c = from_mapping(thermal.ThermalConfig, section, "problem")
         axes = (c.x, c.y) if c.dims == 2 else (c.x, c.y, c.z)
         spacing = c.spacing if c.spacing is not None else (
@@ -101,8 +103,6 @@ def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[flo
             return None  # the problem names it
         return tuple(a[0] for a in axes), tuple(a[1] for a in axes), tuple(spacing)
     if name in ("airfoil", "wing"):
-        from mgap_jax.envs import airfoil, wing
-
         module = airfoil if name == "airfoil" else wing
         problem_class = module.AirfoilProblem if name == "airfoil" else module.WingProblem
         config_class = module.AirfoilConfig if name == "airfoil" else module.WingConfig
@@ -115,14 +115,8 @@ def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[flo
 
 
 def _dtype(config: Config):
-    if config.run.dtype == "float64":
-        if not jax.config.jax_enable_x64:
-            raise ConfigError(
-                "run.dtype: float64 needs 64-bit JAX (set JAX_ENABLE_X64=1 or "
-                "jax.config.update('jax_enable_x64', True) before running)"
-            )
-        return jnp.float64
-    return jnp.float32
+    """``run.dtype`` (:func:`mgap_jax.core.learning.float_dtype`: float64 needs 64-bit JAX)."""
+    return float_dtype(config.run.dtype)
 
 
 def _region_tables(regions: Sequence[_Region], n_vertices: int, dtype) -> ql.RegionTables:
@@ -169,40 +163,62 @@ def _max_steps(config: Config, grid: Grid) -> int:
     return config.learning.max_steps or 4 * sum(grid.shape)
 
 
-def _learn_spec(config: Config, problem: GridProblem) -> ql.LearnSpec:
-    learning = config.learning
-    return ql.LearnSpec(
+def _grid_spec(config: Config, problem: GridProblem) -> ql.GridSpec:
+    settings = config.learning
+    return ql.GridSpec(
         reward=problem.reward,
-        epsilon_episodes=learning.epsilon_episodes,
-        gamma_episodes=learning.gamma_episodes,
+        epsilon_episodes=settings.epsilon_episodes,
+        gamma_episodes=settings.gamma_episodes,
         block_episodes=config.pc.every,
-        chunk=learning.chunk,
-        items_in_parallel=learning.items_in_parallel or None,
+        chunk=settings.chunk,
+        items_in_parallel=settings.items_in_parallel or None,
     )
 
 
-def _learn_params(config: Config, problem: GridProblem, level: int, regions, n_runs: int,
-                  dtype) -> ql.LearnParams:
-    learning = config.learning
+def _grid_params(config: Config, problem: GridProblem, level: int, regions, n_runs: int,
+                 dtype) -> ql.GridParams:
+    settings = config.learning
     n_regions = len(regions)
+    shape = (n_runs, n_regions)
 
     def full(value):
-        return jnp.full((n_runs, n_regions), value, dtype)
+        return jnp.full(shape, value, dtype)
 
-    gamma_start = learning.gamma if learning.gamma_start is None else learning.gamma_start
     max_steps = np.array([_max_steps(config, r.grid) for r in regions], np.int32)
-    return ql.LearnParams(
-        alpha=full(learning.alpha),
+    return ql.GridParams(
+        hyper=make_hyper(settings.alpha, settings.gamma, settings.epsilon_start,
+                           settings.epsilon_end, settings.gamma_start, shape=shape,
+                           dtype=dtype),
         goal_value=full(problem.goal.value),
-        boundary_reward=full(learning.boundary_reward),
-        goal_reward=full(learning.goal_reward),
+        boundary_reward=full(settings.boundary_reward),
+        goal_reward=full(settings.goal_reward),
         sink_scale=full(problem.sink_scale(level, config.aag.gf)),
-        epsilon_start=full(learning.epsilon_start),
-        epsilon_end=full(learning.epsilon_end),
-        gamma_start=full(gamma_start),
-        gamma_end=full(learning.gamma),
-        max_steps=jnp.broadcast_to(jnp.asarray(max_steps), (n_runs, n_regions)),
+        max_steps=jnp.broadcast_to(jnp.asarray(max_steps), shape),
     )
+
+
+#: The names :func:`learn_level`'s ``params`` may replace: the fields of
+#: :class:`~mgap_jax.core.learning.Hyper` and the other fields of
+#: :class:`~mgap_jax.core.qlearning.GridParams`.
+PARAM_NAMES = Hyper._fields + tuple(f for f in ql.GridParams._fields if f != "hyper")
+
+
+def _replace_params(params: ql.GridParams, values: Mapping[str, np.ndarray]) -> ql.GridParams:
+    """``params`` with the named fields (:data:`PARAM_NAMES`) replaced by ``values``,
+    broadcast to ``params``' ``(runs, regions)`` and cast to each field's dtype."""
+    unknown = sorted(set(values) - set(PARAM_NAMES))
+    if unknown:
+        raise ValueError(f"params: unknown learning parameter {unknown[0]!r}")
+    shape = params.max_steps.shape
+
+    def cast(like, value):
+        return jnp.asarray(np.broadcast_to(value, shape), like.dtype)
+
+    hyper = params.hyper._replace(**{k: cast(getattr(params.hyper, k), v)
+                                     for k, v in values.items() if k in Hyper._fields})
+    return params._replace(hyper=hyper, **{k: cast(getattr(params, k), v)
+                                           for k, v in values.items()
+                                           if k not in Hyper._fields})
 
 
 @jax.jit
@@ -242,8 +258,9 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                 key_regions: Sequence[int] | None = None) -> list[RegionRecord]:
     """Learn every region of one level for every run; returns one record per region.
 
-    ``params`` replaces fields of :class:`~mgap_jax.core.qlearning.LearnParams` per item: arrays
-    broadcastable to ``(runs, regions)`` (a study's learning variants along the runs, its
+    ``params`` replaces learning parameters per item, by name (:data:`PARAM_NAMES`: the fields
+    of :class:`~mgap_jax.core.learning.Hyper` and of :class:`~mgap_jax.core.qlearning.GridParams`):
+    arrays broadcastable to ``(runs, regions)`` (a study's learning variants along the runs, its
     problem variants' goal values along the regions); the rest come from ``config``.
     ``key_regions`` gives the index each region's random keys are folded with (by default its
     position): a study passes zeros so that every variant draws what a run of its own would.
@@ -254,26 +271,14 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     n_actions = 2 * problem.ndim
     n_vertices = _bucket(max(r.grid.size for r in regions))
     tables = _region_tables(regions, n_vertices, dtype)
-    spec = _learn_spec(config, problem)
-    base = _learn_params(config, problem, level, regions, n_runs, dtype)
-    if params:
-        unknown = sorted(set(params) - set(ql.LearnParams._fields))
-        if unknown:
-            raise ValueError(f"params: unknown learning parameter {unknown[0]!r}")
-        base = base._replace(**{
-            k: jnp.asarray(np.broadcast_to(v, (n_runs, n_regions)), getattr(base, k).dtype)
-            for k, v in params.items()
-        })
-    params = base
+    learner = ql.GridLearner(_grid_spec(config, problem), tables)
+    base = _grid_params(config, problem, level, regions, n_runs, dtype)
+    params = _replace_params(base, params) if params else base
 
     q0 = np.zeros((n_runs, n_regions, n_vertices, n_actions))
     for r, region in enumerate(regions):
         q0[:, r, : region.grid.size] = region.q0
-    fresh = ql.init_state(n_vertices, n_actions, dtype)
-    state = jax.tree_util.tree_map(
-        lambda a: jnp.array(np.broadcast_to(a, (n_runs, n_regions) + a.shape)), fresh
-    )
-    state = state._replace(q=jnp.asarray(q0, dtype))
+    state = learner.init_state(n_runs, q0, dtype)
 
     budget = config.budget.episodes
     every = config.pc.every
@@ -294,7 +299,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     while active.any():
         target = np.where(active, np.minimum(episodes + every, budget), episodes)
         keys = _item_keys(seeds, level, key_index, pause, 0)
-        state = ql.learn_runs(spec, tables, params, state, keys, jnp.asarray(target, jnp.int32))
+        state = learner.learn(params, state, keys, target)
         q_for_policy = state.q
         if policy_source is not None:
             extra = {}
@@ -391,7 +396,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     return records
 
 
-def _make_region(problem: GridProblem, grid: Grid, parent: int | None, goal_range: float,
+def make_region(problem: GridProblem, grid: Grid, parent: int | None, goal_range: float,
                  q0: np.ndarray) -> _Region:
     features = problem.features(grid.vertices())
     metric = np.asarray(features["metric"])
@@ -400,18 +405,18 @@ def _make_region(problem: GridProblem, grid: Grid, parent: int | None, goal_rang
     return _Region(grid=grid, parent=parent, goal=goal, metric=metric, sink=sink, q0=q0)
 
 
-def _learnable(region: _Region) -> bool:
+def learnable(region: _Region) -> bool:
     return bool(region.goal.any() and (~region.goal).any())
 
 
 # Learning keys that may differ between the runs of one batch: they enter the compiled block as
-# per-item scalars (:class:`mgap_jax.core.qlearning.LearnParams`), so no recompilation.
+# per-item scalars (:class:`mgap_jax.core.qlearning.GridParams`), so no recompilation.
 BATCHED_LEARNING = ("alpha", "gamma", "gamma_start", "epsilon_start", "epsilon_end",
                     "boundary_reward", "goal_reward")
 
 
 def run_learning_params(learnings: Sequence[Any]) -> dict[str, np.ndarray]:
-    """Per-run :class:`~mgap_jax.core.qlearning.LearnParams` fields ``(runs, 1)`` from one
+    """Per-run learning parameters ``(runs, 1)`` by name (:data:`PARAM_NAMES`) from one
     :class:`~mgap_jax.config.LearningConfig` per run (for :func:`learn_level`'s ``params``)."""
 
     def column(values):
@@ -438,13 +443,39 @@ def _check_batched_learning(config: Config, learnings: Sequence[Any]) -> None:
                                   f"batch (run {b}); batched keys: {', '.join(BATCHED_LEARNING)}")
 
 
-def run(config: Config, *, problem: GridProblem | None = None,
+def _box(problem: Problem):
+    """The level-1 box and spacing of a grid problem; ``None`` for a quantized one (whose
+    arrays :func:`mgap_jax.core.limits.check_run` does not estimate)."""
+    if isinstance(problem, QuantizedProblem):
+        return None
+    return problem.lower, problem.upper, problem.spacing
+
+
+def _run_quantized(config: Config, problem: QuantizedProblem, *, progress, seeds,
+                   **grid_only) -> dynamic.DynamicResult:
+    """:func:`run` for a quantized problem: :func:`mgap_jax.runs.dynamic.run` (the quantized
+    learner on every level, then the simulations). The arguments of the grid learner's pauses
+    and levels do not apply."""
+    given = [name for name, value in grid_only.items() if value is not None]
+    if given:
+        raise ValueError(f"{given[0]}: does not apply to the quantized problem {problem.name!r} "
+                         "(it has no regions, pauses or per-run learning variants)")
+    return dynamic.run(config, problem, progress=progress, seeds=seeds)
+
+
+def run(config: Config, *, problem: Problem | None = None,
         policy_source: PolicySource | None = None,
         progress: Progress | None = None,
         on_level: Callable[[LevelRecord], Any] | None = None,
         seeds: Sequence[int] | None = None,
-        learning: Sequence[Any] | None = None) -> Result:
-    """Run MGAP as ``config`` says, for ``config.run.seeds`` seeds as one batch.
+        learning: Sequence[Any] | None = None) -> Result | dynamic.DynamicResult:
+    """Run ``config``'s problem as ``config`` says, for ``config.run.seeds`` seeds as one batch.
+
+    A grid problem runs MGAP (levels of regions, pauses, PC, the GA) and gives a
+    :class:`Result`; a quantized problem (the pendulum) runs the quantized learner on each of
+    its levels and simulates the controllers (:func:`mgap_jax.runs.dynamic.run`), giving a
+    :class:`mgap_jax.runs.dynamic.DynamicResult`; ``policy_source``, ``on_level`` and
+    ``learning`` do not apply to it.
 
     Args:
       config: the run configuration.
@@ -458,15 +489,18 @@ def run(config: Config, *, problem: GridProblem | None = None,
       on_level: called with each finished :class:`LevelRecord`.
 
     Returns:
-      The :class:`Result`; its ``final_success`` is the multi-resolution controller's success
-      from random non-goal starts in the whole space.
+      The :class:`Result`, whose ``final_success`` is the multi-resolution controller's success
+      from random non-goal starts in the whole space; for a quantized problem the
+      :class:`~mgap_jax.runs.dynamic.DynamicResult`.
     """
     started = time.perf_counter()
     limits.check_run(  # the first level's arrays, before the problem builds tables
         config, runs=config.run.seeds if seeds is None else len(seeds),
-        box=problem_box(config) if problem is None else (problem.lower, problem.upper,
-                                                         problem.spacing))
+        box=problem_box(config) if problem is None else _box(problem))
     problem = problem if problem is not None else build_problem(config)
+    if isinstance(problem, QuantizedProblem):
+        return _run_quantized(config, problem, progress=progress, seeds=seeds,
+                              policy_source=policy_source, on_level=on_level, learning=learning)
     _dtype(config)
     if seeds is None:
         seeds = [config.run.seed + i for i in range(config.run.seeds)]
@@ -484,11 +518,9 @@ def run(config: Config, *, problem: GridProblem | None = None,
     n_actions = 2 * problem.ndim
 
     if policy_source is None and config.ga.enabled:
-        from mgap_jax.core.ga_policy import GAPolicy
-
         policy_source = GAPolicy(config, seeds)
     grid = Grid.make(problem.lower, problem.upper, problem.spacing)
-    first = _make_region(problem, grid, None, problem.goal_range(1, gf),
+    first = make_region(problem, grid, None, problem.goal_range(1, gf),
                          np.zeros((n_runs, grid.size, n_actions)))
     if not first.goal.any():
         raise ConfigError(
@@ -529,8 +561,8 @@ def run(config: Config, *, problem: GridProblem | None = None,
                     q0 = roi.carry_over(parent.grid, parent.q, child.grid)
                 else:  # every level a separate problem from a blank slate (Ch. VIII.3.a)
                     q0 = np.zeros((n_runs, child.grid.size, n_actions))
-                candidate = _make_region(problem, child.grid, parent_index, next_range, q0)
-                if _learnable(candidate):
+                candidate = make_region(problem, child.grid, parent_index, next_range, q0)
+                if learnable(candidate):
                     children.append(candidate)
         if not children:
             break

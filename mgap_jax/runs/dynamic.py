@@ -28,18 +28,19 @@ do not apply to these problems and must be off.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mgap_jax import config as config_module
-from mgap_jax.core import quantized
 from mgap_jax.config import Config, ConfigError
-from mgap_jax.runs.results import dumps_json, write_atomically
+from mgap_jax.core import quantized
+from mgap_jax.envs import pendulum
+from mgap_jax.runs.records import DynamicResult
 
 SECONDS = (10.0, 300.0)
 AFTER = 5.0  # the summary's metrics count from this time on (s)
@@ -49,8 +50,12 @@ def is_quantized(problem: Any) -> bool:
     return isinstance(problem, quantized.QuantizedProblem)
 
 
-def settings(config: Config) -> quantized.LearningSettings:
-    """The learner's settings from ``[learning]``, ``[budget]`` and ``[aag]``."""
+def settings(config: Config) -> quantized.QuantizedSettings:
+    """The learner's settings from ``[learning]``, ``[budget]`` and ``[aag]``.
+
+    The quantized learner's discount is constant (``learning.gamma``); ``learning.gamma_start``
+    and ``gamma_episodes`` are the grid learner's and are not read here.
+    """
     if config.pc.enabled:
         raise ConfigError("pc.enabled: policy comparison does not apply to a quantized dynamic "
                           "problem (its episodes are simulations); set it to false")
@@ -58,7 +63,7 @@ def settings(config: Config) -> quantized.LearningSettings:
         raise ConfigError("ga.enabled: the GA does not apply to a quantized dynamic problem; "
                           "set it to false")
     learning = config.learning
-    return quantized.LearningSettings(
+    return quantized.QuantizedSettings(
         alpha=learning.alpha,
         gamma=learning.gamma,
         epsilon_start=learning.epsilon_start,
@@ -69,26 +74,18 @@ def settings(config: Config) -> quantized.LearningSettings:
     )
 
 
-@dataclass
-class DynamicResult:
-    """A finished batch: the configuration, the learned levels and the simulations."""
+def run(config: Config, problem: quantized.QuantizedProblem, *, progress=None,
+        seeds=None) -> DynamicResult:
+    """Learn the levels for ``config.run.seeds`` seeds as one batch, then simulate.
 
-    config: Config
-    problem: quantized.QuantizedProblem
-    learned: quantized.QuantizedResult
-    simulations: dict[float, quantized.Trajectory] = field(default_factory=dict)
-    wall_seconds: float = 0.0
-
-    @property
-    def seeds(self) -> list[int]:
-        return list(self.learned.seeds)
-
-
-def run(config: Config, problem: quantized.QuantizedProblem, *, progress=None) -> DynamicResult:
-    """Learn the levels for ``config.run.seeds`` seeds as one batch, then simulate."""
+    ``seeds``: the runs' seeds (default ``run.seed, run.seed + 1, ...``, ``run.seeds`` of
+    them). :func:`mgap_jax.runs.driver.run` comes here for a quantized problem.
+    """
     began = time.perf_counter()
     learner = settings(config)
-    seeds = [config.run.seed + i for i in range(config.run.seeds)]
+    if seeds is None:
+        seeds = [config.run.seed + i for i in range(config.run.seeds)]
+    seeds = [int(v) for v in seeds]
     levels = len(problem.levels) if config.aag.enabled else 1
     total = levels * config.budget.episodes * len(seeds)
     if progress is not None:
@@ -111,20 +108,17 @@ def run(config: Config, problem: quantized.QuantizedProblem, *, progress=None) -
 
 def simulate(result: DynamicResult, seconds=SECONDS) -> dict[float, quantized.Trajectory]:
     """Every run's greedy controller from the problem's evaluation start (Table IX)."""
-    from mgap_jax.envs import pendulum
-
     start = pendulum.table_ix_state()
-    problem = _learned_levels(result)
+    problem = learned_levels(result)
     return {float(s): quantized.simulate(problem, result.learned, start, float(s))
             for s in seconds}
 
 
-def _learned_levels(result: DynamicResult) -> quantized.QuantizedProblem:
+def learned_levels(result: DynamicResult) -> quantized.QuantizedProblem:
     """The problem cut to the levels that were learned (``aag.enabled = false``: level 1)."""
     count = len(result.learned.levels)
     if count == len(result.problem.levels):
         return result.problem
-    import dataclasses
 
     return dataclasses.replace(result.problem, levels=result.problem.levels[:count])
 
@@ -232,99 +226,12 @@ def summary(result: DynamicResult) -> dict[str, Any]:
     }
 
 
-def draw_all(result: DynamicResult, directory: str | Path) -> list[str]:
-    """The figures of the median run; returns the file names."""
-    from mgap_jax.report import plots_dynamic
-
-    directory = Path(directory)
-    run_index = median_run(result)
-    bands, goal_angle = _goal_drawing(result)
-    seed = result.seeds[run_index]
-    names = []
-    for _, trajectory in sorted(result.simulations.items()):
-        paths = plots_dynamic.trajectory_figures(
-            directory, trajectory, run=run_index, bands=bands, goal_angle=goal_angle,
-            prefix="simulation", title=f"{result.config.name}, seed {seed} (median run)")
-        names += [p.name for p in paths]
-    path = plots_dynamic.value_policy_maps(
-        directory / "value_policy.png",
-        plots_dynamic.layers_from_result(_learned_levels(result), result.learned, run_index),
-        title=f"{result.config.name}, seed {seed} (median run)")
-    names.append(path.name)
-    return names
-
-
-def _goal_drawing(result: DynamicResult):
-    raw = dict(result.problem.config)
-    bands = [tuple(b) for b in raw.get("bands", ())][: len(result.learned.levels)]
-    return bands, None if bands else raw.get("goal_angle")
-
-
-def markdown(summary_data: dict[str, Any], figures=()) -> str:
-    theta_key = f"max_abs_theta_deg_after_{AFTER:g}s"
-    rate_key = f"max_abs_theta_dot_deg_after_{AFTER:g}s"
-
-    def fmt(value, pattern="{:.3f}"):
-        return "fell" if value is None else pattern.format(value)
-
-    lines = [f"# {summary_data['name']}: quantized Q-learning"
-             + (" + AAG" if summary_data["components"] else ""), "",
-             summary_data.get("description", ""), "",
-             f"Seeds {', '.join(map(str, summary_data['seeds']))}; "
-             f"{summary_data['episodes_per_level']} episodes per level; "
-             f"{summary_data['wall_seconds']:.1f} s.", "",
-             "| level | actions (N) | quantization | goal | mean episode length, last 500 |",
-             "|---|---|---|---|---|"]
-    for level in summary_data["levels"]:
-        lengths = level["mean_episode_length_last_500"]
-        lines.append(f"| {level['level']} | {', '.join(f'{a:g}' for a in level['actions'])} | "
-                     f"{', '.join(f'{h:g}' for h in level['quantization'])} | {level['goal']} | "
-                     f"{np.median(lengths):.0f} (median of runs) |")
-    lines += ["", f"Simulated {summary_data['simulation_seconds_for_metrics']:g} s from theta "
-              "= 0.5 deg (Table IX), greedy controller, level picked by the state:", "",
-              "| seed | fell | max abs theta (deg) | after 5 s: max abs theta (deg) | "
-              "max abs theta_dot (deg/s) |", "|---|---|---|---|---|"]
-    for run in summary_data["runs"]:
-        lines.append(f"| {run['seed']} | {'yes' if run['fell_300s'] else 'no'} | "
-                     f"{fmt(run['max_abs_theta_deg'])} | {fmt(run[theta_key])} | "
-                     f"{fmt(run[rate_key])} |")
-    lines += ["", f"Medians: max |theta| {fmt(summary_data['max_abs_theta_deg'])} deg; after 5 s "
-              f"max |theta| {fmt(summary_data[theta_key])} deg and max |theta_dot| "
-              f"{fmt(summary_data[rate_key])} deg/s; {summary_data['runs_fell']} of "
-              f"{len(summary_data['runs'])} runs fell. The dissertation: AAG holds |theta| <= "
-              "0.3 deg within 5 s and |theta_dot| < 0.5 deg/s after; Q alone oscillates "
-              "between about -1 and +2 deg (Ch. VII.C)."]
-    if figures:
-        lines += ["", "## Figures (the median run)", ""] + [f"![{n}]({n})" for n in figures]
-    return "\n".join(lines) + "\n"
-
-
-def save(result: DynamicResult, directory: str | Path, *, force: bool = False,
-         figures: bool = True) -> Path:
-    """Write the run directory atomically; returns its path."""
-    data = summary(result)
-
-    def fill(staging: Path) -> None:
-        (staging / "config.toml").write_text(config_module.dumps(result.config))
-        (staging / "summary.json").write_text(dumps_json(data))
-        result.learned.save(staging / "learned.npz")
-        names = draw_all(result, staging) if figures else []
-        (staging / "report.md").write_text(markdown(data, names))
-
-    return write_atomically(Path(directory), fill, force=force)
-
-
-def is_run(directory: str | Path) -> bool:
-    return (Path(directory) / "learned.npz").is_file()
-
-
-def load(directory: str | Path, *, simulated: bool = True) -> DynamicResult:
-    """A saved run; ``simulated`` repeats its simulations (deterministic and quick)."""
-    from mgap_jax.runs import driver
-
+def load(directory: str | Path, problem: quantized.QuantizedProblem, *,
+         simulated: bool = True) -> DynamicResult:
+    """A saved run of ``problem`` (built from the directory's ``config.toml`` by the caller);
+    ``simulated`` repeats its simulations (deterministic and quick)."""
     directory = Path(directory)
     config = config_module.load(directory / "config.toml")
-    problem = driver.build_problem(config)
     learned = quantized.QuantizedResult.load(directory / "learned.npz")
     data = json.loads((directory / "summary.json").read_text())
     result = DynamicResult(config=config, problem=problem, learned=learned,

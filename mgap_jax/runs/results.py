@@ -1,121 +1,29 @@
-"""What a run produces, and its run directory.
+"""An MGAP run's summary and arrays, and reading its run directory back
+(:mod:`mgap_jax.runs.rundir` saves and loads every kind of run).
 
-A :class:`Result` holds, for every level and region, the grid, the goal, and per run of the batch
+A :class:`~mgap_jax.runs.records.Result` holds, for every level and region, the grid, the goal, and per run of the batch
 the action values, the visits, the Monte-Carlo history and how learning stopped. Regions are the
 same for every run of a batch: pseudo-goals are the vertices whose metric satisfies the level's
 goal (SPEC 3), which the problem, not the learning, decides.
 
-A run directory holds ``config.toml`` (the resolved configuration), ``summary.json`` (the
-machine-readable summary, see :func:`summary`), ``arrays.npz`` (tables and histories),
-``report.md`` and the figures. It is written into a temporary directory beside the target and
-renamed into place at the end, so an interrupted run leaves no half-written directory.
-
-Staging names carry their owner: ``.NAME.HOST-PID.XXXXXXXX`` (a directory, or a file ending in
-``.tmp``), so that a later write of the same target removes what a killed writer left
-(:func:`remove_stale`) without touching a live one. What is written follows the umask, as any
-other tool's output does (``0o777 & ~umask`` for directories, ``0o666 & ~umask`` for files).
+Its run directory holds ``config.toml`` (the resolved configuration), ``summary.json`` (the
+machine-readable summary, see :func:`summary`), ``arrays.npz`` (tables and histories, see
+:func:`arrays`), and what the caller attached (``report.md`` and the figures).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import re
-import shutil
-import socket
-import tempfile
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mgap_jax.core import basis
-from mgap_jax.reproduction import reference
 from mgap_jax import config as config_module
+from mgap_jax.core import basis
+from mgap_jax.core.ga_policy import LevelFit
 from mgap_jax.core.grids import Grid, single_resolution_vertex_count, vertex_count
-
-
-@dataclass
-class RegionRecord:
-    """One region of one level, with per-run arrays (leading axis: runs).
-
-    Attributes:
-      level: the level, from 1 (coarsest).
-      index: the region's number within its level.
-      parent: the index of the parent region in the previous level (``None`` on level 1).
-      grid: the region's grid.
-      goal: ``(V,)`` bool, the level's pseudo-goals in this region.
-      q: ``(B, V, 2N)`` action values at the end of the level.
-      visits: ``(B, V)`` visits per vertex.
-      episodes: ``(B,)`` episodes learned.
-      success: ``(B,)`` last Monte-Carlo success.
-      policy_change: ``(B,)`` last policy change.
-      stopped_by: one ``"criteria"`` or ``"budget"`` per run.
-      history_episodes: ``(P, B)`` episodes at each pause (``-1`` after the run stopped).
-      history_success, history_policy_change: ``(P, B)`` at each pause (NaN after stopping).
-      max_steps: the step limit of an episode and a rollout here.
-      q_approx: ``(B, V, 2N)`` the action values the final controller uses with the GA on:
-        the fits', with the table's greedy action kept where theirs differs (corrections) or
-        the table where the region kept it.
-      q_fits: ``(B, V, 2N)`` the GA's fits alone at the vertices.
-    """
-
-    level: int
-    index: int
-    parent: int | None
-    grid: Grid
-    goal: np.ndarray
-    q: np.ndarray
-    visits: np.ndarray
-    episodes: np.ndarray
-    success: np.ndarray
-    policy_change: np.ndarray
-    stopped_by: list[str]
-    history_episodes: np.ndarray
-    history_success: np.ndarray
-    history_policy_change: np.ndarray
-    max_steps: int
-    q_approx: np.ndarray | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-    q_fits: np.ndarray | None = None  # (B, V, 2N) the GA's fits alone (no kept tables)
-    q_snapshots: np.ndarray | None = None  # (S, B, V, 2N) at ``snapshot_episodes``
-    snapshot_episodes: tuple[int, ...] = ()
-
-
-@dataclass
-class LevelRecord:
-    """One level: its regions and, with the GA on, the approximations it ended with
-    (:class:`mgap_jax.core.ga_policy.LevelFit`)."""
-
-    level: int
-    spacing: tuple[float, ...]
-    goal_range: float
-    regions: list[RegionRecord]
-    approximation: Any = None
-
-
-@dataclass
-class Result:
-    """A finished run (a batch of seeds)."""
-
-    config: config_module.Config
-    problem: dict[str, Any]
-    seeds: list[int]
-    levels: list[LevelRecord]
-    final_success: np.ndarray
-    wall_seconds: float
-    components: list[str]
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def regions(self) -> list[RegionRecord]:
-        return [region for level in self.levels for region in level.regions]
-
-    @property
-    def n_runs(self) -> int:
-        return len(self.seeds)
+from mgap_jax.runs.records import LevelRecord, RegionRecord, Result
 
 
 def counts(result: Result) -> dict[str, int]:
@@ -270,33 +178,10 @@ def summary(result: Result) -> dict[str, Any]:
         out["median"] = {k: float(np.median([r[k] for r in runs])) for k in keys}
         out["range"] = {k: [float(min(r[k] for r in runs)), float(max(r[k] for r in runs))]
                         for k in keys}
-    comparison = reference.compare(out)
-    if comparison is not None:
-        if "regions" in comparison:  # where the regions came from: the pseudo-goals
-            comparison["pseudo_goals"] = _pseudo_goal_spans(result)
-        out["dissertation"] = comparison
     return out
 
 
-def _pseudo_goal_spans(result: Result) -> dict[str, dict[str, list[list[float]]]]:
-    """Per level that was refined, the intervals of each state where its pseudo-goals lie."""
-    names = result.problem.get("state_names") or [f"x{i}" for i in range(len(
-        result.levels[0].spacing))]
-    out = {}
-    for level in result.levels[:-1]:
-        per_axis: dict[str, list[list[float]]] = {}
-        for axis, name in enumerate(names):
-            values, mask = [], []
-            for region in level.regions:
-                points = region.grid.vertices()[:, axis]
-                values.extend(points.tolist())
-                mask.extend(np.asarray(region.goal).tolist())
-            per_axis[name] = reference.spans(values, mask, level.spacing[axis])
-        out[str(level.level)] = per_axis
-    return out
-
-
-def _arrays(result: Result) -> dict[str, np.ndarray]:
+def arrays(result: Result) -> dict[str, np.ndarray]:
     out = {"final_success": result.final_success, "seeds": np.asarray(result.seeds)}
     for region in result.regions:
         tag = f"level{region.level}_roi{region.index}"
@@ -339,226 +224,6 @@ def _arrays(result: Result) -> dict[str, np.ndarray]:
     return out
 
 
-def _json_default(value):
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
-
-
-def dumps_json(data: Any) -> str:
-    return json.dumps(data, indent=2, default=_json_default, allow_nan=True) + "\n"
-
-
-def check_target(directory: Path, force: bool) -> None:
-    """Refuse an output directory that exists and is not empty, unless ``force``."""
-    directory = Path(directory)
-    if directory.exists() and not directory.is_dir():
-        raise FileExistsError(f"--out: {directory} exists and is not a directory")
-    if directory.is_dir() and any(directory.iterdir()) and not force:
-        raise FileExistsError(
-            f"--out: {directory} exists and is not empty (use --force to replace it)"
-        )
-
-
-def check_writable(path: str | Path, flag: str = "--out") -> None:
-    """Refuse, before any work, an output ``path`` that cannot be written: create and remove a
-    probe directory in its nearest existing parent (where the staging directory will go).
-
-    Raises:
-      FileExistsError: one line naming ``flag``: a parent is a file, or the parent cannot be
-        written (a read-only file system, ``/proc``, no permission).
-    """
-    path = Path(path)
-    parent = path.absolute().parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir():
-        raise FileExistsError(f"{flag}: cannot write {path}: {parent} is not a directory")
-    try:
-        probe = tempfile.mkdtemp(prefix=".mgap-probe.", dir=parent)
-        os.rmdir(probe)
-    except OSError as error:
-        reason = error.strerror or type(error).__name__
-        raise FileExistsError(f"{flag}: cannot write {path} ({parent}: {reason})") from None
-
-
-# --------------------------------------------------------------------------- staging, modes
-
-#: Staging entries of another host's processes are taken as abandoned only when untouched for
-#: this long (their owner cannot be asked).
-STALE_SECONDS = 24 * 3600
-_HOST = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:32] or "host"
-
-
-def staging_prefix(name: str) -> str:
-    """The prefix of this process's staging entries for the target ``name``:
-    ``.NAME.HOST-PID.`` (``tempfile.mkdtemp``/``mkstemp`` add 8 random characters)."""
-    return f".{name}.{_HOST}-{os.getpid()}."
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return True
-    return True
-
-
-def _stale(entry: Path, owner: str) -> bool:
-    """Whether a staging entry was abandoned: written by a process of this host that has
-    ended, or (another host's) untouched for :data:`STALE_SECONDS`."""
-    host, _, pid = owner.rpartition("-")
-    if host == _HOST:
-        return int(pid) != os.getpid() and not _alive(int(pid))
-    try:
-        age = time.time() - entry.lstat().st_mtime
-    except OSError:
-        return False
-    return age > STALE_SECONDS
-
-
-def remove_stale(parent: str | Path, name: str) -> list[Path]:
-    """Remove the staging entries that killed writers of the target ``parent / name`` left:
-    ``.NAME.HOST-PID.XXXXXXXX`` (a staging directory), ``.NAME.old.HOST-PID.XXXXXXXX`` (the
-    previous directory being replaced) and ``.NAME.HOST-PID.XXXXXXXX.tmp`` (a file). An entry
-    is removed when its owner is a process of this host that has ended (a live process, or a
-    new one under the same pid, keeps it), or, another host's, when it was untouched for
-    :data:`STALE_SECONDS`. Names without ``HOST-PID`` (written before owners were recorded, or
-    the user's own) are never touched. A previous directory whose replacement never arrived
-    (the kill fell between the two renames) is put back at the target. Returns what was
-    removed or restored."""
-    parent = Path(parent)
-    owner = r"(?P<owner>[A-Za-z0-9_]+-[0-9]+)\."
-    pattern = re.compile(rf"\.{re.escape(name)}\.(?P<old>old\.)?{owner}[A-Za-z0-9_]{{8}}"
-                         r"(?P<tmp>\.tmp)?")
-    done = []
-    try:
-        entries = list(parent.iterdir())
-    except OSError:
-        return done
-    for entry in entries:
-        match = pattern.fullmatch(entry.name)
-        if match is None or not _stale(entry, match.group("owner")):
-            continue
-        target = parent / name
-        try:
-            if match.group("tmp"):
-                if entry.is_file() and not entry.is_symlink():
-                    entry.unlink()
-                    done.append(entry)
-                continue
-            if not entry.is_dir() or entry.is_symlink():
-                continue
-            previous = entry / "previous"
-            if (match.group("old") and [p.name for p in entry.iterdir()] == ["previous"]
-                    and not target.exists() and not target.is_symlink()):
-                os.replace(previous, target)  # the only copy of the previous run
-            shutil.rmtree(entry)
-            done.append(entry)
-        except OSError:
-            continue  # another process's, or not ours to remove: leave it
-    return done
-
-
-def umask() -> int:
-    """The process's umask (read by setting it and putting it back)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def apply_umask(path: str | Path) -> None:
-    """Give ``path`` and, for a directory, everything under it the modes a plain ``mkdir`` and
-    ``open`` would have: ``0o777 & ~umask`` and ``0o666 & ~umask`` (the temporary directory's
-    0o700 and a temporary file's 0o600 would otherwise survive the rename)."""
-    mask = umask()
-    path = Path(path)
-    if not path.is_dir():
-        os.chmod(path, 0o666 & ~mask)
-        return
-    for root, _dirs, files in os.walk(path):
-        os.chmod(root, 0o777 & ~mask)
-        for name in files:
-            file = Path(root) / name
-            if not file.is_symlink():
-                os.chmod(file, 0o666 & ~mask)
-
-
-def write_file_atomically(path: str | Path, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file renamed into place, with the
-    umask's mode; stale temporary files of ``path`` (killed writers') are removed first."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale(path.parent, path.name)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=staging_prefix(path.name),
-                                     suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o666 & ~umask())
-        with os.fdopen(fd, "wb" if isinstance(data, bytes) else "w") as stream:
-            stream.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def write_atomically(directory: Path, fill, force: bool = False) -> Path:
-    """Create ``directory`` by ``fill(temporary_directory)``, then rename it into place.
-
-    Nothing appears at ``directory`` unless ``fill`` returns; an existing directory is replaced
-    only with ``force`` and only after the new one is complete. Staging directories that killed
-    writers of the same target left are removed first (:func:`remove_stale`), and the directory
-    and its files get the umask's modes (:func:`apply_umask`) before the rename.
-    """
-    directory = Path(directory).resolve()
-    remove_stale(directory.parent, directory.name)
-    check_target(directory, force)
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=staging_prefix(directory.name), dir=directory.parent))
-    try:
-        fill(staging)
-        apply_umask(staging)
-        if directory.exists():
-            old = Path(tempfile.mkdtemp(prefix=staging_prefix(f"{directory.name}.old"),
-                                        dir=directory.parent))
-            os.replace(directory, old / "previous")
-            os.replace(staging, directory)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(staging, directory)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return directory
-
-
-def save(result: Result, directory: str | Path, *, force: bool = False, figures: bool = True,
-         quiet: bool = True) -> Path:
-    """Write a run directory for ``result`` atomically; returns its path."""
-
-    def fill(staging: Path) -> None:
-        (staging / "config.toml").write_text(config_module.dumps(result.config))
-        (staging / "summary.json").write_text(dumps_json(summary(result)))
-        np.savez_compressed(staging / "arrays.npz", **_arrays(result))
-        names = []
-        if figures:
-            from mgap_jax.report import plots
-
-            names = plots.draw_all(result, staging)
-        from mgap_jax.report import markdown as report
-
-        (staging / "report.md").write_text(report.markdown(result, names))
-
-    return write_atomically(Path(directory), fill, force=force)
-
-
 def _group_matrix(groups: list[list[int]], n_regions: int) -> np.ndarray:
     """(G, R) bool: which regions each fit group serves."""
     out = np.zeros((len(groups), n_regions), bool)
@@ -571,8 +236,7 @@ def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
     tag = f"level{level_data['level']}"
     if f"{tag}_genomes" not in arrays:
         return None
-    from mgap_jax.core.ga_policy import LevelFit
-
+    
     genomes = arrays[f"{tag}_genomes"]
     fitness = arrays[f"{tag}_approximation_fitness"]
     if genomes.ndim == 2:  # written before fits had groups: one group, the whole level
@@ -619,8 +283,9 @@ def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
     )
 
 
-def load(directory: str | Path) -> Result:
-    """Read a run directory back into a :class:`Result` (for plotting without rerunning)."""
+def read(directory: str | Path) -> Result:
+    """Read an MGAP run directory back into a :class:`Result` (for plotting without
+    rerunning): :func:`mgap_jax.runs.rundir.load` for any kind."""
     directory = Path(directory)
     if not (directory / "summary.json").is_file():
         raise FileNotFoundError(f"run directory: {directory} has no summary.json")

@@ -34,17 +34,21 @@ import json
 import time
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
+from jax.experimental import multihost_utils
 
 from mgap_jax import config as config_module
-from mgap_jax.runs import driver, results
-from mgap_jax.core import limits
+from mgap_jax.atomic import check_writable, dumps_json, write_json_atomically
 from mgap_jax.config import SEED_MAX, Config, ConfigError
+from mgap_jax.core import limits
 from mgap_jax.core.limits import INT32_MAX
+from mgap_jax.runs.progress import Progress
+from mgap_jax.runs import driver, results
+from mgap_jax.runs.records import SweepResult
 
 MAX_RUNS = 10_000
 _SECTIONS = ("learning", "aag", "pc", "ga", "budget", "run", "problem")
@@ -61,7 +65,7 @@ def _short_names() -> dict[str, str]:
     """Key names that belong to one section only (``alpha`` is ``learning.alpha``)."""
     seen: dict[str, list[str]] = {}
     for section in ("learning", "aag", "pc", "ga", "budget", "run"):
-        for name in config_module._SECTIONS[section].__dataclass_fields__:
+        for name in config_module.SECTIONS[section].__dataclass_fields__:
             seen.setdefault(name, []).append(f"{section}.{name}")
     return {name: full[0] for name, full in seen.items() if len(full) == 1}
 
@@ -91,7 +95,7 @@ def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
             raise ConfigError(f"--grid {key}: unknown key (expected section.key such as "
                               f"learning.alpha, or one of {', '.join(sorted(short))})")
         if section != "problem":
-            known = config_module._SECTIONS[section].__dataclass_fields__
+            known = config_module.SECTIONS[section].__dataclass_fields__
             if name not in known:
                 raise ConfigError(f"--grid {key}: unknown key {full} (expected one of "
                                   f"{', '.join(f'{section}.{k}' for k in sorted(known))})")
@@ -153,25 +157,8 @@ def _group_key(config: Config) -> str:
     return json.dumps(data, sort_keys=True, default=str)
 
 
-@dataclass
-class SweepResult:
-    config: Config
-    grid: dict[str, list[Any]]
-    seeds: list[int]
-    rows: list[dict[str, Any]]
-    groups: int
-    wall_seconds: float = 0.0
-    curves: dict[int, dict[str, list]] = field(default_factory=dict)
-
-
 def _spec(config: Config, grid, seeds) -> dict[str, Any]:
     return {"config": config_module.dumps(config), "grid": grid, "seeds": list(seeds)}
-
-
-def _write_json(path: Path, data: Any) -> None:
-    """Atomically, with the umask's mode; a killed writer's temporary file of ``path`` is
-    removed first (:func:`mgap_jax.runs.results.write_file_atomically`)."""
-    results.write_file_atomically(path, results.dumps_json(data))
 
 
 def _rows_of(result, point_index: Sequence[int], point_list, seeds_of_runs, wall: float):
@@ -204,8 +191,6 @@ def _rows_of(result, point_index: Sequence[int], point_list, seeds_of_runs, wall
 
 def _processes() -> tuple[int, int]:
     """This process's index and the number of processes (1 without ``jax.distributed``)."""
-    import jax
-
     return jax.process_index(), jax.process_count()
 
 
@@ -214,9 +199,8 @@ def _allgather(data: Any) -> list[Any]:
     index, count = _processes()
     if count == 1:
         return [data]
-    from jax.experimental import multihost_utils
 
-    encoded = np.frombuffer(results.dumps_json(data).encode(), np.uint8)
+    encoded = np.frombuffer(dumps_json(data).encode(), np.uint8)
     sizes = np.asarray(multihost_utils.process_allgather(
         np.array([encoded.size], np.int32))).reshape(count)
     padded = np.zeros(int(sizes.max()), np.uint8)
@@ -235,13 +219,13 @@ def _open_directory(directory: Path | None, spec: dict[str, Any], n_groups: int,
             _check_out(directory)
             spec_path = directory / "sweep.json"
             if spec_path.is_file():
-                if json.loads(spec_path.read_text()) != json.loads(results.dumps_json(spec)):
+                if json.loads(spec_path.read_text()) != json.loads(dumps_json(spec)):
                     raise FileExistsError(f"--out: {directory} holds a different sweep (use "
                                           "another directory)")
             elif directory.exists() and any(directory.iterdir()):
                 raise FileExistsError(f"--out: {directory} exists and is not a sweep directory")
             else:
-                _write_json(spec_path, spec)
+                write_json_atomically(spec_path, spec)
             for g in range(n_groups):
                 stored = directory / "groups" / f"{g:04d}.json"
                 if stored.is_file():
@@ -258,7 +242,7 @@ def _check_out(directory: Path) -> None:
     """Refuse a sweep directory that is a file or cannot be written (before any work)."""
     if directory.exists() and not directory.is_dir():
         raise FileExistsError(f"--out: {directory} exists and is not a directory")
-    results.check_writable(directory / "sweep.json", "--out")
+    check_writable(directory / "sweep.json", "--out")
 
 
 def _share(n_runs: int, index: int, count: int) -> range:
@@ -269,7 +253,7 @@ def _share(n_runs: int, index: int, count: int) -> range:
 
 def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
           out: str | Path | None = None, max_runs: int = MAX_RUNS, force: bool = False,
-          progress: driver.Progress | None = None,
+          progress: Progress | None = None,
           on_group: Callable[[int, int], None] | None = None,
           on_start: Callable[[int, int], None] | None = None) -> SweepResult:
     """Run every grid point for ``seeds`` seeds (``run.seed`` onwards).
@@ -339,7 +323,7 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
             if processes > 1:
                 data = _merge(_allgather(data))
             if leader and directory is not None:
-                _write_json(directory / "groups" / f"{g:04d}.json", data)
+                write_json_atomically(directory / "groups" / f"{g:04d}.json", data)
         rows.extend(data["rows"])
         for k, v in data["curves"].items():
             curves.setdefault(int(k), []).extend(v)
@@ -399,123 +383,3 @@ def csv_text(result: SweepResult) -> str:
     return stream.getvalue()
 
 
-def text_table(data: Mapping[str, Any]) -> str:
-    keys = list(data["grid"])
-    head = [*keys, "runs", "episodes used (median, IQR)", "final success (median)"]
-    rows = []
-    for p in data["points"]:
-        e = p["episodes_used"]
-        rows.append([*(str(p[k]) for k in keys), str(p["runs"]),
-                     f"{e['median']:.0f} ({e['q1']:.0f}-{e['q3']:.0f})",
-                     f"{100 * p['final_success']['median']:.1f} %"])
-    widths = [max(len(x) for x in col) for col in zip(head, *rows, strict=True)]
-    return "\n".join("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True))
-                     for r in (head, *rows))
-
-
-def markdown(data: Mapping[str, Any], figures: Sequence[str]) -> str:
-    keys = list(data["grid"])
-    lines = [f"# Sweep of {data['name']}", "",
-             f"{len(data['points'])} grid points x {len(data['seeds'])} seeds = {data['runs']} "
-             f"runs in {data['groups']} compiled group(s); {data['wall_seconds']:.1f} s.", "",
-             "| " + " | ".join([*keys, "episodes used: median (IQR)", "final success: median",
-                                "states"]) + " |",
-             "|" + "---|" * (len(keys) + 3)]
-    for p in data["points"]:
-        e = p["episodes_used"]
-        lines.append("| " + " | ".join([*(str(p[k]) for k in keys),
-                                        f"{e['median']:.0f} ({e['q1']:.0f}-{e['q3']:.0f})",
-                                        f"{100 * p['final_success']['median']:.1f} %",
-                                        f"{p['states_multi']['median']:.0f}"]) + " |")
-    if figures:
-        lines += ["", "## Figures", ""] + [f"![{n}]({n})" for n in figures]
-    return "\n".join(lines) + "\n"
-
-
-# ---------------------------------------------------------------------------- figures
-
-
-def _label(point: Mapping[str, Any], keys) -> str:
-    return ", ".join(f"{k.split('.')[-1]} = {point[k]}" for k in keys)
-
-
-def draw_all(result: SweepResult, directory: str | Path) -> list[str]:
-    from mgap_jax.report.plots import _new_figure, _save
-
-    directory = Path(directory)
-    keys = list(result.grid)
-    point_list = points(result.grid)
-    names = []
-
-    figure = _new_figure((8.0, 4.8))
-    ax = figure.add_subplot(1, 1, 1)
-    for i, point in enumerate(point_list):
-        runs = result.curves.get(i, [])
-        if not runs:
-            continue
-        episodes = np.asarray(runs[0]["episodes"], np.float64)
-        success = np.array([r["success"] for r in runs], np.float64)
-        valid = episodes >= 0
-        with np.errstate(all="ignore"):
-            median = np.nanmedian(success, axis=0)
-            low, high = np.nanpercentile(success, [25, 75], axis=0)
-        line, = ax.plot(episodes[valid], 100 * median[valid], lw=1.3,
-                        label=_label(point, keys))
-        ax.fill_between(episodes[valid], 100 * low[valid], 100 * high[valid],
-                        color=line.get_color(), alpha=0.15, lw=0)
-    ax.set_xlabel("episodes (level 1)")
-    ax.set_ylabel("Monte Carlo success (%)")
-    ax.set_ylim(0, 102)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.set_title(f"sweep of {result.config.name}: level-1 success, median and IQR per point")
-    _save(figure, directory / "success.png")
-    names.append("success.png")
-
-    figure = _new_figure((max(6.0, 0.6 * len(point_list) + 3), 4.5))
-    ax = figure.add_subplot(1, 1, 1)
-    data = [[r["episodes_used"] for r in result.rows if r["point"] == i]
-            for i in range(len(point_list))]
-    ax.boxplot(data, showmeans=False)
-    ax.set_xticks(range(1, len(point_list) + 1),
-                  [_label(p, keys) for p in point_list], rotation=45, ha="right", fontsize=7)
-    ax.set_ylabel("episodes used")
-    ax.set_title("episodes used per grid point")
-    ax.grid(alpha=0.3, axis="y")
-    _save(figure, directory / "episodes.png")
-    names.append("episodes.png")
-
-    if len(keys) == 2:
-        first, second = (result.grid[k] for k in keys)
-        table = np.full((len(first), len(second)), np.nan)
-        for i, point in enumerate(point_list):
-            a, b = first.index(point[keys[0]]), second.index(point[keys[1]])
-            table[a, b] = np.median([r["episodes_used"] for r in result.rows if r["point"] == i])
-        figure = _new_figure((6.4, 5.0))
-        ax = figure.add_subplot(1, 1, 1)
-        image = ax.imshow(table, origin="lower", cmap="viridis_r", aspect="auto")
-        for a in range(len(first)):
-            for b in range(len(second)):
-                ax.text(b, a, f"{table[a, b]:.0f}", ha="center", va="center", fontsize=8,
-                        color="white")
-        ax.set_xticks(range(len(second)), [str(v) for v in second])
-        ax.set_yticks(range(len(first)), [str(v) for v in first])
-        ax.set_xlabel(keys[1])
-        ax.set_ylabel(keys[0])
-        figure.colorbar(image, ax=ax, label="episodes used (median)")
-        ax.set_title("episodes to the criteria (median over seeds)")
-        _save(figure, directory / "episodes_heatmap.png")
-        names.append("episodes_heatmap.png")
-    return names
-
-
-def save(result: SweepResult, directory: str | Path, *, figures: bool = True) -> Path:
-    """The final tables, figures and report, each file written atomically."""
-    directory = Path(directory)
-    data = summary(result)
-    _write_json(directory / "runs.json", result.rows)
-    _write_json(directory / "summary.json", data)
-    results.write_file_atomically(directory / "runs.csv", csv_text(result))
-    names = draw_all(result, directory) if figures else []
-    results.write_file_atomically(directory / "report.md", markdown(data, names))
-    return directory

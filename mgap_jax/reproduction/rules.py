@@ -1,5 +1,5 @@
-"""The verdict rules of the reproduction: one small function per rule, whose docstring is the
-rule the report prints.
+"""The verdict rules of the reproduction: one function per rule, whose docstring is the rule the
+report prints, and :func:`judge`, which picks the function by the rule's name from :data:`RULES`.
 
 A rule judges the measured ``values`` (one per seed, ``None`` where a seed never reached the
 milestone or its pendulum fell) against the dissertation's ``value`` (a number, or ``[low,
@@ -8,6 +8,11 @@ high]`` where the dissertation states a range) and returns a :class:`Verdict`: `
 over the seeds is shown in the report and never used to pass. ``better`` is only given where the
 problems are comparable: the reproduction turns it into ``not comparable`` where they are not
 (:data:`NOT_COMPARABLE`), with the measured reason.
+
+The rules are listed in one table, :data:`RULES` (name -> function), rather than registered by a
+decorator or chosen by an if-chain on the name: the table is the vocabulary a case's checks may
+use (``Check.rule``), its order is the order of the report's rule list, and a name that is not in
+it is refused with the name.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from mgap_jax.core import basis
 
 WITHIN, BETTER, DIFFERENT = "within", "better", "different"
 NOT_COMPARABLE = "not comparable"
@@ -42,54 +49,16 @@ class Verdict:
     detail: str | None = None
 
 
-_RULES: dict[str, Callable[..., Verdict]] = {}
+#: ``rule(value, values, param)``: the dissertation's value, the measured values (one per seed)
+#: and the rule's threshold (regions: the cell size; near: the tolerance; met: the decisions).
+Rule = Callable[[Any, list[Any], float | None], Verdict]
 
 
-def rule(name: str):
-    """Register ``function(value, values, param)`` as the rule ``name``."""
-
-    def register(function):
-        _RULES[name] = function
-        return function
-
-    return register
+# ----------------------------------------------------------------------------- reading values
 
 
-def rule_names() -> tuple[str, ...]:
-    return tuple(_RULES)
-
-
-def rule_text(name: str) -> str:
-    """The rule in words: its function's docstring on one line."""
-    return " ".join(inspect.cleandoc(_RULES[name].__doc__ or "").split())
-
-
-def rules() -> dict[str, str]:
-    """Every rule's text, by name (the report's rule list)."""
-    return {name: rule_text(name) for name in _RULES}
-
-
-def judge_detail(name: str, value: Any, values: Sequence[Any], param: float | None = None
-                 ) -> Verdict:
-    """The :class:`Verdict` of ``values`` against ``value`` by the rule ``name``.
-
-    Raises:
-      ValueError: an unknown rule (naming it).
-    """
-    if name not in _RULES:
-        raise ValueError(f"rule: unknown rule {name!r}")
-    return _RULES[name](value, list(values), param)
-
-
-def judge(name: str, value: Any, values: Sequence[Any], param: float | None = None) -> str:
-    """The verdict alone (``within``, ``better`` or ``different``)."""
-    return judge_detail(name, value, values, param).verdict
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-def _numbers(values: Sequence[Any], missing: float) -> list[float]:
+def numbers(values: Sequence[Any], missing: float) -> list[float]:
+    """The values as floats, a missing one (``None``) as ``missing``."""
     return [missing if v is None else float(v) for v in values]
 
 
@@ -111,10 +80,11 @@ def _stated(value: Any) -> tuple[float, float, bool]:
 
 def median_of(values: Sequence[Any], missing: float = math.inf) -> float:
     """The median, a missing value (``None``) counted as ``missing`` (worse than any)."""
-    return float(np.median(_numbers(values, missing))) if values else math.nan
+    return float(np.median(numbers(values, missing))) if values else math.nan
 
 
-def _choices(values: Sequence[Any]) -> list[Any]:
+def choices(values: Sequence[Any]) -> list[Any]:
+    """The choices of every seed in one list (a seed's value may be a list: one per action)."""
     out = []
     for v in values:
         out.extend(v if isinstance(v, list | tuple) else [v])
@@ -132,8 +102,7 @@ def most_common(chosen: Sequence[Any]) -> tuple[Any, int, bool]:
 
 
 def family_of(bits: str) -> str:
-    from mgap_jax.core import basis
-
+    """The basis family of a GA bit string (its first gene)."""
     return basis.FAMILY_NAMES[int(bits[:3], 2)]
 
 
@@ -154,7 +123,6 @@ def _count_like(value, values, smaller_is_better: bool) -> Verdict:
     return Verdict(DIFFERENT, detail)
 
 
-@rule("fewer")
 def fewer(value, values, param=None) -> Verdict:
     """episodes, stored numbers, a swing (smaller is better): within if our median lies in the
     dissertation's stated range, or within +-25 % of a single stated value; otherwise better
@@ -163,7 +131,6 @@ def fewer(value, values, param=None) -> Verdict:
     return _count_like(value, values, smaller_is_better=True)
 
 
-@rule("count")
 def count(value, values, param=None) -> Verdict:
     """counts (states, pairs, vertices, regions, episodes allowed, generations): within if our
     median lies in the dissertation's stated range, or within +-25 % of a single stated value;
@@ -171,7 +138,6 @@ def count(value, values, param=None) -> Verdict:
     return _count_like(value, values, smaller_is_better=False)
 
 
-@rule("more")
 def more(value, values, param=None) -> Verdict:
     """reductions (larger is better): within if our median lies in the dissertation's stated
     range or within 5 percentage points of a single stated value; otherwise better if larger,
@@ -184,7 +150,6 @@ def more(value, values, param=None) -> Verdict:
     return Verdict(BETTER if median > high else DIFFERENT, detail)
 
 
-@rule("success")
 def success(value, values, param=None) -> Verdict:
     """success rates: within if our median lies in the dissertation's figure widened by 2
     percentage points on each side (a single value v: v - 2 to v + 2 points); better if above,
@@ -196,19 +161,17 @@ def success(value, values, param=None) -> Verdict:
     return Verdict(WITHIN if median >= low - SUCCESS_POINTS else DIFFERENT)
 
 
-@rule("at_most")
 def at_most(value, values, param=None) -> Verdict:
     """a bound the dissertation's controller kept (|theta| <= 0.3 deg, no fall): within if at
     least seven eighths of our seeds (7 of 8) keep it, a run that fell exceeding every bound;
     different otherwise"""
-    numbers = _numbers(values, math.inf)
-    kept = sum(v <= float(value) + 1e-12 for v in numbers)
-    need = math.ceil(SEEDS_FRACTION * len(numbers) - 1e-9)
-    detail = f"{kept} of {len(numbers)} seeds keep it" if len(numbers) > 1 else None
-    return Verdict(WITHIN if numbers and kept >= need else DIFFERENT, detail)
+    measured = numbers(values, math.inf)
+    kept = sum(v <= float(value) + 1e-12 for v in measured)
+    need = math.ceil(SEEDS_FRACTION * len(measured) - 1e-9)
+    detail = f"{kept} of {len(measured)} seeds keep it" if len(measured) > 1 else None
+    return Verdict(WITHIN if measured and kept >= need else DIFFERENT, detail)
 
 
-@rule("about")
 def about(value, values, param=None) -> Verdict:
     """an approximate figure ('about -1 deg', 'near 8 deg/s'): within if our median is within
     +-25 % or +-0.5 of it (whichever is wider), different otherwise"""
@@ -217,7 +180,6 @@ def about(value, values, param=None) -> Verdict:
     return Verdict(WITHIN if close else DIFFERENT, _reached(values))
 
 
-@rule("fitness")
 def fitness(value, values, param=None) -> Verdict:
     """GA fitness (MSE): where the dissertation's is at round-off (below 1e-18), within if our
     median is below 1e-18 too; otherwise within if our median is within a factor of 2 of it,
@@ -240,27 +202,24 @@ def _agreement(chosen: Sequence[Any]) -> str | None:
     return f"{top}: {count_} of {len(chosen)}{'' if unique else ', tied'}"
 
 
-@rule("genome")
 def genome(value, values, param=None) -> Verdict:
     """a bit string: within if it is the unique most frequent choice of our runs (over seeds
     and actions; a tie for the most frequent is no match), different otherwise"""
-    chosen = _choices(values)
+    chosen = choices(values)
     top, _, unique = most_common(chosen)
     return Verdict(WITHIN if unique and top == value else DIFFERENT, _agreement(chosen))
 
 
-@rule("family")
 def family(value, values, param=None) -> Verdict:
     """a basis family: within if it is the unique most frequent family of our runs' choices
     (over seeds and actions; a tie for the most frequent is no match) and the dissertation's
     (one of its families, where its own choices tie), different otherwise"""
-    chosen = [family_of(g) for g in _choices(values)]
+    chosen = [family_of(g) for g in choices(values)]
     top, _, unique = most_common(chosen)
     theirs = list(value) if isinstance(value, list | tuple) else [value]
     return Verdict(WITHIN if unique and top in theirs else DIFFERENT, _agreement(chosen))
 
 
-@rule("near")
 def near(value, values, param=None) -> Verdict:
     """a position (the cl = 0.3 ridge's camber): within if our median is within the stated
     tolerance (the finest spacing along that axis) of the dissertation's, different otherwise"""
@@ -301,7 +260,6 @@ def match_boxes(theirs, ours) -> list[tuple[int, int, float]]:
     return sorted(out)
 
 
-@rule("regions")
 def regions(value, values, param=None) -> Verdict:
     """Regions Of Interest, box by box: within if each of the dissertation's boxes matches one
     of ours with intersection over union >= 0.5 and none of ours left unmatched is larger than
@@ -322,7 +280,6 @@ def regions(value, values, param=None) -> Verdict:
     return Verdict(WITHIN if ok else DIFFERENT, detail)
 
 
-@rule("best")
 def best(value, values, param=None) -> Verdict:
     """the best variant: within only if our unique best (fewest episodes until every spacing
     reaches 95 % success, medians over the seeds) is the dissertation's; a tie is no match"""
@@ -332,14 +289,12 @@ def best(value, values, param=None) -> Verdict:
     return Verdict(WITHIN if unique and names[0] == value else DIFFERENT, detail)
 
 
-@rule("fails")
 def fails(value, values, param=None) -> Verdict:
     """qualitative, 'fails': within if our median final success is below 90 %, different if the
     variant learns a working controller"""
     return Verdict(WITHIN if median_of(values, -math.inf) < 0.9 else DIFFERENT)
 
 
-@rule("partial")
 def partial(value, values, param=None) -> Verdict:
     """qualitative, 'mostly reaches the goal, stuck in places': within if 50 % <= our median
     final success < 98 %, better if >= 98 %, different if below 50 %"""
@@ -347,7 +302,6 @@ def partial(value, values, param=None) -> Verdict:
     return Verdict(BETTER if median >= 0.98 else WITHIN if median >= 0.5 else DIFFERENT)
 
 
-@rule("met")
 def met(value, values, param=None) -> Verdict:
     """qualitative, the goal series: within if every goal of every series is met within the
     given number of decisions, different otherwise"""
@@ -355,14 +309,12 @@ def met(value, values, param=None) -> Verdict:
     return Verdict(WITHIN if median <= (param or 0) else DIFFERENT, _reached(values))
 
 
-@rule("ran")
 def ran(value, values, param=None) -> Verdict:
     """qualitative: the dissertation could not run this case; better if it ran here to a final
     success"""
     return Verdict(BETTER if any(v is not None for v in values) else DIFFERENT)
 
 
-@rule("thermals")
 def thermals(value, values, param=None) -> Verdict:
     """the thermals refined to the finest level: within if the dissertation's designations
     refined there are exactly those with a listed centre inside one of our finest-level
@@ -379,3 +331,56 @@ def thermals(value, values, param=None) -> Verdict:
     theirs = sorted(value["refined"])
     detail = f"here {', '.join(ours) or 'none'}; there {', '.join(theirs)}"
     return Verdict(WITHIN if ours == theirs else DIFFERENT, detail)
+
+
+# ----------------------------------------------------------------------------- the table
+
+#: The rules by name, in the order the report lists them.
+RULES: dict[str, Rule] = {
+    "fewer": fewer,
+    "count": count,
+    "more": more,
+    "success": success,
+    "at_most": at_most,
+    "about": about,
+    "fitness": fitness,
+    "genome": genome,
+    "family": family,
+    "near": near,
+    "regions": regions,
+    "best": best,
+    "fails": fails,
+    "partial": partial,
+    "met": met,
+    "ran": ran,
+    "thermals": thermals,
+}
+
+
+def rule_text(name: str) -> str:
+    """The rule in words: its function's docstring on one line."""
+    return " ".join(inspect.cleandoc(RULES[name].__doc__ or "").split())
+
+
+def rule_texts() -> dict[str, str]:
+    """Every rule's text, by name (the report's rule list)."""
+    return {name: rule_text(name) for name in RULES}
+
+
+def judge_detail(name: str, value: Any, values: Sequence[Any], param: float | None = None
+                 ) -> Verdict:
+    """The :class:`Verdict` of ``values`` against ``value`` by the rule ``name``.
+
+    Raises:
+      ValueError: an unknown rule (naming it).
+    """
+    try:
+        function = RULES[name]
+    except KeyError:
+        raise ValueError(f"rule: unknown rule {name!r}") from None
+    return function(value, list(values), param)
+
+
+def judge(name: str, value: Any, values: Sequence[Any], param: float | None = None) -> str:
+    """The verdict alone (``within``, ``better`` or ``different``)."""
+    return judge_detail(name, value, values, param).verdict

@@ -2,7 +2,7 @@
 
 import pytest
 
-from mgap_jax.runs import results
+from mgap_jax import atomic
 
 
 def test_an_interrupted_write_leaves_nothing(tmp_path):
@@ -13,7 +13,7 @@ def test_an_interrupted_write_leaves_nothing(tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        results.write_atomically(target, fill)
+        atomic.write_atomically(target, fill)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -27,11 +27,11 @@ def test_force_replaces_only_after_the_new_directory_is_complete(tmp_path):
         raise RuntimeError("disk full")
 
     with pytest.raises(RuntimeError):
-        results.write_atomically(target, failing, force=True)
+        atomic.write_atomically(target, failing, force=True)
     assert [p.name for p in target.iterdir()] == ["old.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
 
-    results.write_atomically(target, lambda s: (s / "new.txt").write_text("new"), force=True)
+    atomic.write_atomically(target, lambda s: (s / "new.txt").write_text("new"), force=True)
     assert [p.name for p in target.iterdir()] == ["new.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
 
@@ -39,6 +39,6 @@ def test_force_replaces_only_after_the_new_directory_is_complete(tmp_path):
 def test_a_non_empty_directory_needs_force(tmp_path):
     (tmp_path / "x.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="--force"):
-        results.check_target(tmp_path, force=False)
-    results.check_target(tmp_path, force=True)
-    results.check_target(tmp_path / "new", force=False)
+        atomic.check_target(tmp_path, force=False)
+    atomic.check_target(tmp_path, force=True)
+    atomic.check_target(tmp_path / "new", force=False)
