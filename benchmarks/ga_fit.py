@@ -57,8 +57,9 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from qlearning_throughput import machine, write_atomically  # noqa: E402
+from qlearning_throughput import machine  # noqa: E402
 
+from mgap_jax.atomic import write_json_atomically  # noqa: E402
 from mgap_jax.core import basis, genetic  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "ga.json"
@@ -361,7 +362,7 @@ def main(argv=None) -> dict:
         date=datetime.now(UTC).isoformat(timespec="seconds"),
         platform=platform.platform(),
     )
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
     print(f"{'case':6} {'ours s':>8} {'first s':>8} {'baseline s':>11} {'ratio':>7} "
           f"{'rss MB':>7}  best genomes")
     for name, c in cases.items():

@@ -28,9 +28,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from qlearning_throughput import machine, write_atomically
+from qlearning_throughput import machine
 
 from mgap_jax import cli
+from mgap_jax.atomic import write_json_atomically
 
 THERMAL = """[problem]
 name = "thermal"
@@ -199,7 +200,7 @@ def main() -> int:
     out = {"inputs": len(rows), **counts, "cases": rows, "machine": machine(),
            "wall_seconds": time.perf_counter() - started}
     path = Path(__file__).parent / "results" / "hostile_inputs.json"
-    write_atomically(path, out)
+    write_json_atomically(path, out)
     print(f"{len(rows)} inputs: {counts}; wrote {path}")
     return 0 if counts["traceback"] == counts["wrong"] == 0 else 1
 

@@ -71,8 +71,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from qlearning_throughput import machine  # noqa: E402
+
+from mgap_jax.atomic import write_json_atomically  # noqa: E402
 from mgap_jax.envs import naca, panel2d  # noqa: E402
-from qlearning_throughput import machine, write_atomically  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "panel2d.json"
 N_PANELS = 160
@@ -449,7 +451,7 @@ def main(argv=None) -> dict:
         date=datetime.now(UTC).isoformat(timespec="seconds"),
         platform=platform.platform(),
     )
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
 
     print(f"{'':28} {'airfoils/s':>11} {'x baseline':>10}")
     print(f"{f'ours ({len(devices)} devices)':28} {rate:11.0f} {rate / base_rate:10.1f}")

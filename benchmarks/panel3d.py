@@ -57,6 +57,7 @@ if __name__ == "__main__":  # before JAX, NumPy and SciPy start (not when a test
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
+
 from mgap_jax.envs import panel3d, wingmesh  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "panel3d.json"
@@ -469,7 +470,9 @@ def main(argv=None) -> dict:
                              "JAX starts, ignored when XLA_FLAGS sets the count)")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from qlearning_throughput import machine, write_atomically
+    from qlearning_throughput import machine
+
+    from mgap_jax.atomic import write_json_atomically
 
     repetitions = args.repetitions or (2 if args.quick else 3)
     subset_size = args.subset or (8 if args.quick else 24)
@@ -586,7 +589,7 @@ def main(argv=None) -> dict:
         date=datetime.now(UTC).isoformat(timespec="seconds"),
         platform=platform.platform(),
     )
-    write_atomically(args.output, result_json)
+    write_json_atomically(args.output, result_json)
     print(f"{'':30} {'configs/s':>10} {'x baseline':>10}")
     print(f"{f'ours ({len(devices)} devices, gmres)':30} {rate:10.1f} {rate / base_rate:10.1f}")
     if single:

@@ -40,11 +40,10 @@ and moves CL of swept and tapered wings by 10-20 % at 10 strips.
 from __future__ import annotations
 
 import argparse
+import io
 import math
-import os
 import statistics
 import sys
-import tempfile
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -58,10 +57,11 @@ if __name__ == "__main__":  # before JAX starts: one CPU device per core, as ben
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from mgap_jax.envs import panel3d, wingmesh  # noqa: E402
-from qlearning_throughput import machine, write_atomically  # noqa: E402
+from qlearning_throughput import machine  # noqa: E402
 
 from mgap_jax import float64  # noqa: E402
+from mgap_jax.atomic import write_file_atomically, write_json_atomically  # noqa: E402
+from mgap_jax.envs import panel3d, wingmesh  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "panel3d_convergence.json"
 THROUGHPUT_MESHES = ((20, 10), (30, 15), (40, 20))
@@ -245,15 +245,9 @@ def _ladder(meshes: list, results: dict, wing: int) -> dict:
 
 
 def _replace_png(figure, path: Path) -> None:
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        figure.savefig(temporary, dpi=120, format="png")
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
+    stream = io.BytesIO()
+    figure.savefig(stream, dpi=120, format="png")
+    write_file_atomically(path, stream.getvalue())
 
 
 def draw(result: dict, path: Path) -> None:
@@ -370,7 +364,7 @@ def main(argv=None) -> dict:
         two_d=two_d_study(),
         seconds=time.perf_counter() - started,
     )
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
     draw(result, args.output.with_suffix(".png"))
 
     print(f"\n{'wing':66s} {'20x10->40x20':>13s} {'chord order':>11s} {'span order':>10s}")

@@ -41,7 +41,9 @@ from mgap_jax.core import quantized
 from mgap_jax.envs import pendulum
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from qlearning_throughput import machine, write_atomically  # noqa: E402
+from qlearning_throughput import machine  # noqa: E402
+
+from mgap_jax.atomic import write_json_atomically  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "pendulum.json"
 BATCH = 64
@@ -269,7 +271,7 @@ def main(argv=None) -> dict:
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
         "wall_seconds": time.perf_counter() - began,
     }
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
     print(f"\npendulum quantized Q-learning, level 1, {result['devices']}")
     print(f"{'configuration':36s} {'steps/s':>14s} {'x baseline':>11s}")
     print(

@@ -35,7 +35,9 @@ from mgap_jax.envs import pendulum
 from mgap_jax.report import plots_dynamic
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from qlearning_throughput import machine, write_atomically  # noqa: E402
+from qlearning_throughput import machine  # noqa: E402
+
+from mgap_jax.atomic import write_json_atomically  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "pendulum_acceptance.json"
 SECONDS = (10.0, 300.0)
@@ -167,7 +169,7 @@ def main(argv=None) -> dict:
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
         "wall_seconds": time.perf_counter() - began,
     }
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
     for name, case in cases.items():
         for seconds in SECONDS:
             record = case[f"{seconds:g}s"]

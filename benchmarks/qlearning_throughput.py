@@ -34,13 +34,11 @@ timed briefly under ``variants``: an annealed epsilon schedule and the thermal r
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
 import statistics
 import sys
-import tempfile
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -54,6 +52,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mgap_jax.atomic import write_json_atomically  # noqa: E402
 from mgap_jax.core import qlearning as ql  # noqa: E402
 from mgap_jax.core.grids import Grid  # noqa: E402
 from mgap_jax.core.learning import make_hyper  # noqa: E402
@@ -301,22 +300,6 @@ def machine():
                 python=platform.python_version())
 
 
-def write_atomically(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=2)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(temporary, 0o644)  # mkstemp creates it private
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
-
-
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller targets (under 30 s)")
@@ -428,7 +411,7 @@ def main(argv=None) -> dict:
             "jax.device_count() == 1: the batch runs its items one after another on one device "
             "(lax.map); with one device per core (the default of this script) learn_runs "
             "splits the runs over the cores.")
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
 
     rows = [
         ("compiled, single run (B=1)", single_rate, single_rate / baseline_rate),

@@ -33,9 +33,10 @@ from pathlib import Path
 import jax
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from qlearning_throughput import machine, write_atomically  # noqa: E402
+from qlearning_throughput import machine  # noqa: E402
 
 from mgap_jax import config as config_module  # noqa: E402
+from mgap_jax.atomic import write_json_atomically  # noqa: E402
 from mgap_jax.runs import driver, presets, sweep  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sweep.json"
@@ -127,7 +128,7 @@ def main(argv=None) -> dict:
         wall_seconds=time.perf_counter() - began,
         date=datetime.now(UTC).isoformat(timespec="seconds"),
     )
-    write_atomically(args.output, result)
+    write_json_atomically(args.output, result)
     print(f"sweep {seconds:.1f} s; processes {seconds_processes:.0f} s "
           f"({result['ratio_processes']:.1f}x); in process {seconds_in_process:.0f} s "
           f"({result['ratio_in_process']:.2f}x); targets met: {result['targets_met']}")

@@ -29,11 +29,11 @@ with one :class:`CacheWarning` naming the file.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
 import stat
-import tempfile
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from mgap_jax.atomic import write_file_atomically
 from mgap_jax.config import ConfigError
 from mgap_jax.core import limits
 from mgap_jax.core.grids import Grid
@@ -410,22 +411,12 @@ def _discard(path: Path) -> bool:
 
 def _save_atomically(path: Path, table: Mapping[str, np.ndarray], record: Mapping[str, Any]
                      ) -> None:
-    """Write the entry to a temporary file in the cache folder and rename it over ``path``: a
-    reader sees the old entry or the new one, never a part (a kill leaves at most a hidden
-    ``.tmp`` file). An unwritable cache only costs a recomputation."""
+    """Write the entry through :func:`mgap_jax.atomic.write_file_atomically`: a reader sees the
+    old entry or the new one, never a part (a kill leaves at most a hidden ``.tmp`` file, which
+    the next write removes). An unwritable cache only costs a recomputation."""
+    stream = io.BytesIO()
+    np.savez(stream, **table, **{_RECORD: np.array(json.dumps(record))})
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
+        write_file_atomically(path, stream.getvalue())
     except OSError:
         return
-    try:
-        with os.fdopen(fd, "wb") as stream:
-            np.savez(stream, **table, **{_RECORD: np.array(json.dumps(record))})
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except OSError:
-        Path(temporary).unlink(missing_ok=True)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise

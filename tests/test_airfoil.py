@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mgap_jax.envs import airfoil
 
 from mgap_jax.config import ConfigError
 from mgap_jax.core.grids import Grid
+from mgap_jax.envs import airfoil
 from mgap_jax.runs import driver, presets
 
 
@@ -130,6 +130,7 @@ def test_airfoil_aag_pc_regions_follow_the_cl_ridge():
     assert plots.figure_names(result)[-1] == "airfoil_episode.png"
 
 
+@pytest.mark.slow  # about 4 s here (2 cores)
 def test_a_goal_at_the_extreme_of_the_level1_table():
     parsed = airfoil.parse_condition("cl = max +- 0.05")
     assert (parsed.kind, parsed.extreme, parsed.range) == ("band", "max", 0.05)

@@ -190,6 +190,7 @@ def test_fitness_table_matches_numpy_lstsq(x64):
     assert np.all(np.isinf(table.reshape(8, 16)[:, 6:]))
 
 
+@pytest.mark.slow  # about 2.5 s here (2 cores)
 def test_nested_families_on_rank_deficient_grid_data_match_numpy_lstsq(x64):
     """Polynomial and trigonometric fits on an 11 x 11 grid (high orders alias on 11 distinct
     values per axis, so the design matrices are rank deficient): every size that the nested
@@ -320,6 +321,7 @@ def test_chapter_iv_rosenbrock(x64):
 # ------------------------------------------------------------------------------ caps and options
 
 
+@pytest.mark.slow  # about 5 s here (2 cores)
 def test_caps_give_inf_not_errors():
     rng = np.random.default_rng(8)
     x = rng.uniform(0, 1, (12, 2)).astype(np.float32)
@@ -344,6 +346,7 @@ def test_caps_give_inf_not_errors():
     np.testing.assert_allclose(penal[fin] - table[fin], 1e-3 * params[fin], rtol=1e-3)
 
 
+@pytest.mark.slow  # about 4 s here (2 cores)
 def test_large_genomes_capped_without_building():
     rng = np.random.default_rng(9)
     x = rng.uniform(0, 1, (40, 4)).astype(np.float32)

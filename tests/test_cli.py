@@ -79,6 +79,7 @@ def test_list_names_the_presets(capsys):
         assert name in out
 
 
+@pytest.mark.slow  # about 7 s here (2 cores)
 def test_the_installed_command_runs_and_writes_a_run_directory(tmp_path):
     out = tmp_path / "run"
     done = subprocess.run(
@@ -155,6 +156,7 @@ def test_a_study_runs_as_one_command_and_replots(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow  # about 2.5 s here (2 cores)
 def test_airfoil_prints_the_panel_coefficients_of_one_section(capsys, tmp_path, x64):
     import numpy as np
 

@@ -17,6 +17,7 @@ def _config(**sections):
     return bowl_config(**sections)
 
 
+@pytest.mark.slow  # about 2.5 s here (2 cores)
 def test_pc_stops_only_when_both_criteria_hold(bowl):
     result = driver.run(_config(aag={"enabled": False}), problem=bowl)
     (region,) = result.levels[0].regions
@@ -36,6 +37,7 @@ def test_pc_stops_only_when_both_criteria_hold(bowl):
             assert region.episodes[b] == result.config.budget.episodes
 
 
+@pytest.mark.slow  # about 2.5 s here (2 cores)
 def test_without_pc_every_region_learns_its_budget(bowl):
     result = driver.run(_config(pc={"enabled": False}), problem=bowl)
     for region in result.regions:
@@ -44,6 +46,7 @@ def test_without_pc_every_region_learns_its_budget(bowl):
     assert result.components == ["AAG"]
 
 
+@pytest.mark.slow  # about 7 s here (2 cores)
 def test_refined_levels_start_from_the_coarse_values(bowl):
     result = driver.run(_config(), problem=bowl)
     assert len(result.levels) == 2
@@ -151,6 +154,7 @@ def test_saved_run_loads_back(bowl, tmp_path):
     assert dataclasses.asdict(loaded.config) == dataclasses.asdict(result.config)
 
 
+@pytest.mark.slow  # about 3 s here (2 cores)
 def test_float64_runs_when_64_bit_jax_is_on(bowl, x64):
     result = driver.run(_config(run={"dtype": "float64"}, aag={"enabled": False}), problem=bowl)
     assert result.regions[0].q.dtype == np.float64
@@ -178,6 +182,7 @@ def test_without_carry_over_every_level_starts_from_zero(bowl, monkeypatch):
     assert any(q0.any() for q0 in starts[1])  # carried over by default
 
 
+@pytest.mark.slow  # about 3 s here (2 cores)
 def test_q_snapshots_are_the_tables_at_those_episode_counts(bowl, tmp_path):
     config = bowl_config(aag={"enabled": False}, pc={"enabled": False, "every": 100},
                          budget={"episodes": 300}, run={"seeds": 2, "q_snapshots": [100, 300]})

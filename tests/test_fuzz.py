@@ -140,6 +140,7 @@ def _fuzz(n: int, start: int, tmp_path, capsys) -> None:
     assert outcomes.count("ran") >= n // 20 and outcomes.count("refused") >= n // 4, outcomes
 
 
+@pytest.mark.slow  # about 8 s here (2 cores)
 def test_fuzz_200_configs(tmp_path, capsys):
     _fuzz(200, 0, tmp_path, capsys)
 

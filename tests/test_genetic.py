@@ -142,6 +142,7 @@ def binomial_ok(ones: int, n: int, p: float) -> bool:
     return abs(ones / n - p) < 4 * math.sqrt(p * (1 - p) / n)
 
 
+@pytest.mark.slow  # about 2 s here (2 cores)
 def test_mutation_rate_of_masks_and_of_mutation_children():
     m = np.asarray(G.mutation_mask(jax.random.key(1), (200_000, 7), 0.01))
     assert binomial_ok(int(m.sum()), m.size, 0.01)
@@ -245,6 +246,7 @@ def test_generation_limit():
 # ----------------------------------------------------------------------------- whole runs
 
 
+@pytest.mark.slow  # about 3 s here (2 cores)
 def test_finds_known_minimum_in_most_seeds():
     keys = jax.random.split(jax.random.key(3), 20)
     rng = np.random.default_rng(0)
@@ -259,6 +261,7 @@ def test_finds_known_minimum_in_most_seeds():
     assert np.all((tables < res.best_fitness[:, None]).sum(axis=1) < 8)
 
 
+@pytest.mark.slow  # about 5.5 s here (2 cores)
 def test_run_many_equals_run():
     rng = np.random.default_rng(6)
     kinds = [
@@ -321,6 +324,7 @@ def test_deterministic():
     assert not np.array_equal(a.population, c.population)
 
 
+@pytest.mark.slow  # about 4 s here (2 cores)
 def test_float64_tables():
     with jax.enable_x64(True):
         table = hamming_table(42).astype(np.float64) * 1e-20

@@ -258,6 +258,7 @@ def _small_pendulum(name="pendulum-q"):
                                       run={"seeds": 2, "seed": 3})
 
 
+@pytest.mark.slow  # about 3 s here (2 cores)
 def test_driver_run_on_a_pendulum_is_the_quantized_run():
     config = _small_pendulum()
     through_driver = driver.run(config)  # builds the problem from the configuration

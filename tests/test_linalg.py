@@ -209,6 +209,7 @@ def test_gmres_freezes_converged_systems_and_handles_a_zero_rhs(x64):
                                atol=1e-10)
 
 
+@pytest.mark.slow  # about 2 s here (2 cores)
 def test_gmres_tolerance_sets_the_steps_and_the_residual(x64):
     rng = np.random.default_rng(10)
     n = 40

@@ -253,6 +253,7 @@ def test_influence_rows_sum_to_one_and_self_influence_is_half(x64):
 # --------------------------------------------------------------------------- batching and API
 
 
+@pytest.mark.slow  # about 2.5 s here (2 cores)
 def test_batched_equals_one_at_a_time():
     t = np.array([10.0, 12.5, 18.0, 14.0, 11.0])
     m = np.array([0.0, 2.0, 5.0, 3.3, 1.0])
@@ -311,6 +312,7 @@ def test_empty_batch():
     assert r.cm_c4.shape == (2, 0) and r.cp is None
 
 
+@pytest.mark.slow  # about 4.5 s here (2 cores)
 def test_dtypes(x64):
     assert panel2d.coefficients(12.0, 2.0, 0.4, 1.0, 40).cl.dtype == jnp.float32
     assert panel2d.coefficients(np.float32(12.0), 2.0, 0.4, 1.0, 40).cl.dtype == jnp.float32

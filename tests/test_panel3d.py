@@ -64,6 +64,7 @@ def small_half():
 # --------------------------------------------------------------------------- symmetry
 
 
+@pytest.mark.slow  # about 6 s here (2 cores)
 def test_symmetric_section_at_zero_incidence_has_no_lift(rectangular):
     out = panel3d.coefficients(np.array([6.0, 10.0, 8.0]), np.array([1.0, 2.0, 3.0]),
                                np.array([1.0, 1.0, 1.0]), np.array([0.0, 10.0, 25.0]),
@@ -78,6 +79,7 @@ def test_symmetric_section_at_zero_incidence_has_no_lift(rectangular):
     assert np.allclose(cl[:, 0], -cl[:, 1], atol=1e-4)
 
 
+@pytest.mark.slow  # about 5 s here (2 cores)
 def test_symmetric_section_at_zero_incidence_float64(x64, small_half):
     mesh = wingmesh.mesh(np.array([8.0, 12.0]), np.array([3.0, 2.0]), np.array([1.0, 0.5]),
                          np.array([15.0, 25.0]), root=NACA0012, tip=NACA0012,
@@ -92,6 +94,7 @@ def test_symmetric_section_at_zero_incidence_float64(x64, small_half):
 # --------------------------------------------------------------------------- lifting theory
 
 
+@pytest.mark.slow  # about 12 s here (2 cores) with the module's default-mesh fixture
 def test_lift_slope_within_8_percent_of_helmbold(rectangular):
     aspect, out = rectangular
     cl = np.asarray(out.CL, np.float64)
@@ -102,6 +105,7 @@ def test_lift_slope_within_8_percent_of_helmbold(rectangular):
     assert slope[0] < slope[1] < slope[2]
 
 
+@pytest.mark.slow  # shares the default-mesh fixture (about 12 s to build here)
 def test_thicker_section_raises_the_lift_slope_slightly(rectangular):
     _, out = rectangular
     cl = np.asarray(out.CL, np.float64)
@@ -109,6 +113,7 @@ def test_thicker_section_raises_the_lift_slope_slightly(rectangular):
     assert 1.0 < thick / thin < 1.10
 
 
+@pytest.mark.slow  # shares the default-mesh fixture (about 12 s to build here)
 def test_oswald_factor_of_the_rectangular_wing(rectangular):
     aspect, out = rectangular
     cl, cdi = np.asarray(out.CL, np.float64), np.asarray(out.CDi, np.float64)
@@ -140,6 +145,7 @@ def test_trefftz_drag_of_the_elliptic_load_is_exact(x64):
         assert e == pytest.approx(1.0, abs=3e-3 if spacing == "cosine" else 2e-2)
 
 
+@pytest.mark.slow  # shares the default-mesh fixture (about 12 s to build here)
 def test_span_load_integrates_to_the_lift(rectangular):
     aspect, out = rectangular
     y = np.asarray(out.y, np.float64)[0, 0]
@@ -156,6 +162,7 @@ def test_span_load_integrates_to_the_lift(rectangular):
 # --------------------------------------------------------------------------- exact solutions
 
 
+@pytest.mark.slow  # about 2.5 s here (2 cores)
 def test_doublet_rows_sum_to_minus_one(x64, small_half):
     # the doublet sheet is watertight: a closed body (the half wing and its image) subtends the
     # full solid angle at every collocation point; the folded wake columns cancel in the sum.
@@ -275,6 +282,7 @@ def test_halving_the_panel_size_at_the_default_mesh(x64):
 # --------------------------------------------------------------------------- batching
 
 
+@pytest.mark.slow  # shares the default-mesh fixture (about 12 s to build here)
 def test_batched_equals_one_at_a_time(rectangular):
     rng = np.random.default_rng(5)
     spans, roots = rng.uniform(5, 12, 11), rng.uniform(2, 4, 11)
@@ -288,6 +296,7 @@ def test_batched_equals_one_at_a_time(rectangular):
                                                                rel=1e-5, abs=1e-6)
 
 
+@pytest.mark.slow  # shares the default-mesh fixture (about 12 s to build here)
 def test_broadcast_shapes_and_fields(rectangular):
     _, out = rectangular
     assert out.CL.shape == (4, 2) and out.span_load.shape == (4, 2, 10)

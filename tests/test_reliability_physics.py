@@ -10,11 +10,11 @@ import zipfile
 
 import numpy as np
 import pytest
-from mgap_jax.envs import airfoil, panel2d, panel3d, wing
 
 from mgap_jax import cli
 from mgap_jax.config import ConfigError
 from mgap_jax.core import limits
+from mgap_jax.envs import airfoil, panel2d, panel3d, wing
 
 # a cheap airfoil table: 3 x 3 sections of 20 panels
 RAW = {"name": "airfoil", "states": ["thickness", "camber"], "spacing": [4.0, 2.5],
@@ -281,6 +281,7 @@ def test_the_wing_physics_checks_flag_the_broken_answers(capsys):
         assert what in reasons, reasons
 
 
+@pytest.mark.slow  # about 5 s here (2 cores)
 def test_the_default_wing_and_section_are_valid(capsys):
     for argv in (["wing"], ["wing", "--any-shape"], ["airfoil"], ["airfoil", "--any-section"]):
         data, err = _json(capsys, argv)

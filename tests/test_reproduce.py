@@ -318,6 +318,7 @@ def test_quick_configurations_cut_the_budgets_and_keep_the_preset():
     assert reference.REFERENCES["wing-ga-pc"]["episodes_allowed"] == 5000
 
 
+@pytest.mark.slow  # about 4 s here (2 cores)
 def test_the_command_is_registered_on_mgap_and_runs_on_its_own():
     top = argparse.ArgumentParser(prog="mgap")
     parser = command.add_parser(top.add_subparsers(dest="command"))

@@ -9,6 +9,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 
 def _python(code: str) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
@@ -27,6 +29,7 @@ def test_importing_the_package_and_its_modules_changes_no_xla_flags():
     assert got == {"flags": None, "started": False}
 
 
+@pytest.mark.slow  # about 2 s here (2 cores)
 def test_configure_before_the_backend_starts_sets_the_option():
     got = _python(
         "import json, os, warnings, mgap_jax, jax.numpy as jnp\n"
@@ -40,6 +43,7 @@ def test_configure_before_the_backend_starts_sets_the_option():
     assert got["flags"] == mgap_jax_small_loops()
 
 
+@pytest.mark.slow  # about 4 s here (2 cores)
 def test_configure_after_the_backend_started_warns_once_and_says_so():
     got = _python(
         "import json, os, warnings, mgap_jax, jax.numpy as jnp\n"
@@ -56,6 +60,7 @@ def test_configure_after_the_backend_started_warns_once_and_says_so():
     assert "before the first JAX computation" in got["messages"][0]
 
 
+@pytest.mark.slow  # about 2 s here (2 cores)
 def test_flags_the_user_chose_are_left_alone(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_extra_options=foo=1")
     code = "import os, mgap_jax; print(mgap_jax.configure(), os.environ['XLA_FLAGS'])"

@@ -30,6 +30,7 @@ def test_every_script_is_listed_in_the_readme_and_tested_here():
         assert f'"{path.name}"' in tested or path.name == "publish_reproduction.py", path.name
 
 
+@pytest.mark.slow  # about 7 s here (2 cores)
 def test_custom_problem(tmp_path):
     out = _script("custom_problem.py", "--episodes", "200", "--seeds", "2", "--out",
                   str(tmp_path / "run"))

@@ -8,11 +8,11 @@ import tomllib
 import numpy as np
 import pytest
 from conftest import BowlProblem, bowl_config
-from mgap_jax.envs import PROBLEMS
 
 from mgap_jax import config as config_module
 from mgap_jax.config import ConfigError
 from mgap_jax.core.grids import Grid
+from mgap_jax.envs import PROBLEMS
 from mgap_jax.report import documents
 from mgap_jax.runs import driver, rundir, study
 
@@ -92,6 +92,7 @@ def test_summary_counts_the_states_of_each_variant():
             assert value == expected
 
 
+@pytest.mark.slow  # about 4 s here (2 cores)
 def test_a_series_moves_one_step_at_a_time_and_holds_at_the_goal():
     config = _study_config(series=["h = 1"], series_steps=12,
                            series_starts=[[8.0, 6.0], [0.0, 0.0], [3.0, 2.0]])

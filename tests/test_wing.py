@@ -65,6 +65,7 @@ def test_the_goal_max_is_the_best_ratio_of_the_level1_table():
     assert text.startswith("CL_CD = max (") and text.endswith(") +- 6")
 
 
+@pytest.mark.slow  # about 5 s here (2 cores)
 def test_a_table_is_computed_once_and_cached(monkeypatch):
     problem = _problem(goal=["CL >= 0.2"])
     points = grids.Grid.make(problem.lower, problem.upper, problem.spacing).vertices()[::-1]

@@ -226,6 +226,21 @@ def _q_airfoil(name: str, row: str, reason: str | None, regions: bool = False) -
 SPACINGS = ("h = 0.10", "h = 0.25", "h = 0.50", "h = 1.00")
 _ANNEAL = "anneal epsilon"
 
+
+def _thermal_levels() -> tuple[Check, ...]:
+    """The per-level checks of a three-level thermal case: episodes per level, regions and
+    episodes per region at levels 2 and 3, and which thermals level 3 reached."""
+    return (
+        *_per_level((1, 2, 3), "thermal-field"),
+        *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
+                    label="level {j} regions", rule="count"),
+        *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
+                    ref="episodes_per_roi", label="level {j} episodes per region"),
+        Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
+              "region)", "thermals", ref="thermals_level3", reason="thermal-field",
+              row="ch10/thermals"),
+    )
+
 CASES: tuple[Case, ...] = (
     # ------------------------------------------------------------------ Ch. IV
     _ga_case("ch4-quadratic-exact", "quadratic", 0.0, "ch4/quadratic-exact", "ga-exact"),
@@ -433,14 +448,7 @@ CASES: tuple[Case, ...] = (
          checks=(
              *_states("thermal-field", pairs=True),
              *_totals(allowed_reason="allowed-sum", reason="exploration"),
-             *_per_level((1, 2, 3), "thermal-field"),
-             *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
-                         label="level {j} regions", rule="count"),
-             *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
-                         ref="episodes_per_roi", label="level {j} episodes per region"),
-             Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
-                   "region)", "thermals", ref="thermals_level3", reason="thermal-field",
-                   row="ch10/thermals"),
+             *_thermal_levels(),
          )),
     Case(name="thermal-2d-multi-mgap", chapter="ch10", preset="thermal-2d-multi-mgap",
          rows=("ch10/several-mgap", "ch10/several-mgap-storage", "ch10/thermals"),
@@ -456,14 +464,7 @@ CASES: tuple[Case, ...] = (
                    ref="pairs_multi", reason="thermal-field", row="ch10/several-mgap-storage"),
              *_storage(True, "ch10/several-mgap-storage"),
              *_totals(allowed_reason="allowed-sum", reason="exploration"),
-             *_per_level((1, 2, 3), "thermal-field"),
-             *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
-                         label="level {j} regions", rule="count"),
-             *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
-                         ref="episodes_per_roi", label="level {j} episodes per region"),
-             Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
-                   "region)", "thermals", ref="thermals_level3", reason="thermal-field",
-                   row="ch10/thermals"),
+             *_thermal_levels(),
          )),
     Case(name="thermal-3d", chapter="ch10", preset="thermal-3d",
          rows=("ch10/3d-aag-pc", "ch10/thermals"),
@@ -471,14 +472,7 @@ CASES: tuple[Case, ...] = (
          checks=(
              *_states("thermal-field", pairs=True),
              *_totals(allowed_reason="allowed-sum", reason="exploration"),
-             *_per_level((1, 2, 3), "thermal-field"),
-             *_per_level((2, 3), "thermal-field", what="rois_level", ref="rois_per_level",
-                         label="level {j} regions", rule="count"),
-             *_per_level((2, 3), "exploration", what="episodes_per_roi_level",
-                         ref="episodes_per_roi", label="level {j} episodes per region"),
-             Check("regions_level3", "thermals refined to level 3 (a centre inside a level-3 "
-                   "region)", "thermals", ref="thermals_level3", reason="thermal-field",
-                   row="ch10/thermals"),
+             *_thermal_levels(),
          )),
     Case(name="thermal-3d-ga-full", chapter="ch10", preset="thermal-3d-ga-full",
          rows=("ch10/3d-ga-pc",), title="several thermals in 3-D, Q + GA + PC, all genes",

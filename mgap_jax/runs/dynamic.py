@@ -1,11 +1,11 @@
 """Runs of quantized dynamic problems (the inverted pendulum, Ch. VII) from a configuration.
 
-A quantized problem (:class:`mgap_jax.core.quantized.QuantizedProblem`) simulates continuous dynamics
-and stores Q at the nearest vertex of each level's grid; its levels (action sets, quantizations,
-goal and outer regions) come from the problem, not from ``[aag]``. This module maps a
-configuration onto :func:`mgap_jax.core.quantized.learn`, evaluates the learned controllers by
-simulation from the problem's evaluation start (Table IX) for 10 s and 300 s, and writes and
-reads run directories:
+A quantized problem (:class:`mgap_jax.core.quantized.QuantizedProblem`) simulates continuous
+dynamics and stores Q at the nearest vertex of each level's grid; its levels (action sets,
+quantizations, goal and outer regions) come from the problem, not from ``[aag]``. This module maps
+a configuration onto :func:`mgap_jax.core.quantized.learn`, evaluates the learned controllers by
+simulation from the problem's evaluation start (Table IX) for 10 s and 300 s, and writes and reads
+run directories:
 
 =================  ============================================================================
 ``config.toml``     the configuration

@@ -1,10 +1,10 @@
 """An MGAP run's summary and arrays, and reading its run directory back
 (:mod:`mgap_jax.runs.rundir` saves and loads every kind of run).
 
-A :class:`~mgap_jax.runs.records.Result` holds, for every level and region, the grid, the goal, and per run of the batch
-the action values, the visits, the Monte-Carlo history and how learning stopped. Regions are the
-same for every run of a batch: pseudo-goals are the vertices whose metric satisfies the level's
-goal (SPEC 3), which the problem, not the learning, decides.
+A :class:`~mgap_jax.runs.records.Result` holds, for every level and region, the grid, the goal, and
+per run of the batch the action values, the visits, the Monte-Carlo history and how learning
+stopped. Regions are the same for every run of a batch: pseudo-goals are the vertices whose metric
+satisfies the level's goal (SPEC 3), which the problem, not the learning, decides.
 
 Its run directory holds ``config.toml`` (the resolved configuration), ``summary.json`` (the
 machine-readable summary, see :func:`summary`), ``arrays.npz`` (tables and histories, see
@@ -236,7 +236,7 @@ def _load_fits(arrays, level_data: dict, regions: list[RegionRecord]):
     tag = f"level{level_data['level']}"
     if f"{tag}_genomes" not in arrays:
         return None
-    
+
     genomes = arrays[f"{tag}_genomes"]
     fitness = arrays[f"{tag}_approximation_fitness"]
     if genomes.ndim == 2:  # written before fits had groups: one group, the whole level

@@ -38,8 +38,8 @@ from mgap_jax import config as config_module
 from mgap_jax.config import Config, ConfigError, LearningConfig
 from mgap_jax.core.grids import Grid
 from mgap_jax.core.problem import GridProblem
-from mgap_jax.runs.progress import Progress
 from mgap_jax.runs import driver
+from mgap_jax.runs.progress import Progress
 from mgap_jax.runs.records import StudyResult, Variant
 
 # Learning keys a variant may change without changing the compiled program.

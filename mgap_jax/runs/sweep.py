@@ -46,8 +46,8 @@ from mgap_jax.atomic import check_writable, dumps_json, write_json_atomically
 from mgap_jax.config import SEED_MAX, Config, ConfigError
 from mgap_jax.core import limits
 from mgap_jax.core.limits import INT32_MAX
-from mgap_jax.runs.progress import Progress
 from mgap_jax.runs import driver, results
+from mgap_jax.runs.progress import Progress
 from mgap_jax.runs.records import SweepResult
 
 MAX_RUNS = 10_000
