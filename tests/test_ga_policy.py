@@ -181,7 +181,7 @@ def test_mgap_run_records_genomes_and_stored_numbers(mgap_run):
                 if r in level["kept_tables"]:
                     numbers += 4 * roi["vertices"]
                 else:
-                    numbers += sum(basis.n_parameters(basis.genome_index(g), 2)
+                    numbers += sum(basis.n_parameters(basis.parse_genome(g), 2)
                                    for g in roi["genomes"])
             assert level["stored_numbers"] == numbers + 2 * level["corrections"]
             assert level["pairs"] == 4 * sum(r["vertices"] for r in level["rois"])

@@ -1,7 +1,7 @@
 """The eight basis families of Table II (SPEC 4) and their fits on N-D scattered data, in JAX.
 
 A genome is 7 bits: bits 1-3 the family, bits 4-7 the size ``b`` (0..15). Genomes are numbered
-``genome_index = family * 16 + b`` (0..127).
+``family * 16 + b`` (0..127).
 
 ==========  ======  ==========================================================================
 family      bits    basis
@@ -112,7 +112,7 @@ def _check_index(index) -> tuple[int, int]:
     return divmod(index, N_SIZES)
 
 
-def genome_index(bits: str) -> int:
+def parse_genome(bits: str) -> int:
     """Inverse of :func:`genome_bits`: ``'0111001'`` -> 57."""
     if len(bits) != 7 or set(bits) - {"0", "1"}:
         raise ValueError(f"a genome is 7 bits of 0/1, got {bits!r}")

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mgap_jax.core import policy as pc
+from mgap_jax.core.grids import action_move
 from mgap_jax.core.learning import epsilon_greedy, float_dtype, uniform_index
 
 
@@ -56,8 +57,7 @@ def _move(tables: ControllerTables, point, region, action):
     """The move ``action`` from ``point`` in ``region``: the next point (unchanged when the move
     would leave the space) and the status after it (0 going, 1 at a terminal goal, -1 left the
     space)."""
-    axis = action // 2
-    direction = 2 * (action % 2) - 1
+    axis, direction = action_move(action)
     step = jnp.where(jnp.arange(point.shape[0]) == axis, direction, 0)
     moved = point + step * tables.spacing[region]
     tol = 1e-6 * jnp.maximum(tables.space_upper - tables.space_lower, 1.0)

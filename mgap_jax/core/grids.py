@@ -35,6 +35,14 @@ def axis_points(length: float, spacing: float, name: str = "spacing") -> int:
     return int(steps) + 1
 
 
+def action_move(action):
+    """The move of grid action ``action`` (``0 .. 2N-1``, NumPy or JAX integers of any shape):
+    ``(axis, direction)``, action ``2i`` a step of ``-h_i`` and ``2i + 1`` of ``+h_i`` along
+    axis ``i``; the one place the encoding of the module docstring is decoded."""
+    return action // 2, 2 * (action % 2) - 1
+
+
+
 @dataclass(frozen=True)
 class Grid:
     """A uniform grid over the box ``[lower, upper]`` with ``spacing`` per axis."""

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mgap_jax.core.grids import action_move
 from mgap_jax.core.learning import epsilon_greedy, greedy_policy, uniform_index
 from mgap_jax.core.qlearning import RegionTables
 
@@ -69,8 +70,7 @@ def successor(tables: RegionTables, policy: jax.Array) -> jax.Array:
     """
     n_vertices = policy.shape[0]
     index = jnp.arange(n_vertices, dtype=jnp.int32)
-    axis = policy // 2
-    direction = 2 * (policy % 2) - 1
+    axis, direction = action_move(policy)
     stride = tables.strides[axis]
     size = tables.shape[axis]
     moved = (index // stride) % size + direction

@@ -40,6 +40,7 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from mgap_jax.core import learning
+from mgap_jax.core.grids import action_move
 from mgap_jax.core.learning import Hyper, Schedule, uniform_index
 
 REWARDS = ("sparse", "gradient", "thermal")
@@ -275,8 +276,7 @@ def _step(spec: GridSpec, tables: RegionTables, fixed, distance, params: GridPar
     learned_here = carry.rows[position]
     values = learned_here[:n_actions]
     action = learning.epsilon_greedy(u, epsilon, jnp.argmax(values).astype(jnp.int32), n_actions)
-    axis = action // 2
-    direction = 2 * (action % 2) - 1
+    axis, direction = action_move(action)
     stride = _select(tables.strides, axis)
     fixed_here = fixed[position]
     hit = ((fixed_here[_EDGES].astype(jnp.int32) >> action) & 1) == 1

@@ -88,7 +88,7 @@ def _centres(genomes, ndim: int) -> list[int]:
     """The centre counts of the RBF genomes among ``genomes`` (bit strings)."""
     out = []
     for bits in genomes if isinstance(genomes, list | tuple) else [genomes]:
-        index = basis.genome_index(bits)
+        index = basis.parse_genome(bits)
         if index // basis.N_SIZES >= 4:  # the four RBF families
             out.append(int(basis.n_basis(index, ndim)))
     return out

@@ -36,7 +36,7 @@ import numpy as np
 
 from mgap_jax import config as config_module
 from mgap_jax.config import Config, ConfigError, LearningConfig
-from mgap_jax.core.grids import Grid
+from mgap_jax.core.grids import Grid, action_move
 from mgap_jax.core.problem import GridProblem
 from mgap_jax.runs import driver
 from mgap_jax.runs.progress import Progress
@@ -219,7 +219,8 @@ def _series_from(result: StudyResult, grid: Grid, order: list[int],
             else:
                 action = int(np.argmax(q[flat]))
                 moved = index.copy()
-                moved[action // 2] += 2 * (action % 2) - 1
+                axis, direction = action_move(action)
+                moved[axis] += direction
                 if np.all(moved >= 0) and np.all(moved < shape):
                     index = moved  # a move past the limits is refused
             record(k, action)
