@@ -227,6 +227,15 @@ SPACINGS = ("h = 0.10", "h = 0.25", "h = 0.50", "h = 1.00")
 _ANNEAL = "anneal epsilon"
 
 
+def _families(row: str) -> tuple[Check, ...]:
+    """The basis family the GA chose at level 1 and at the final level, for SPEC row ``row``."""
+    return (
+        Check("genomes_level1", "level 1 basis family", "family", ref="first_families",
+              reason="ga-choice", row=row),
+        Check("genomes_final", "final level basis family", "family", ref="final_families",
+              reason="ga-choice", row=row),
+    )
+
 def _thermal_levels() -> tuple[Check, ...]:
     """The per-level checks of a three-level thermal case: episodes per level, regions and
     episodes per region at levels 2 and 3, and which thermals level 3 reached."""
@@ -433,10 +442,7 @@ CASES: tuple[Case, ...] = (
              *_totals(reason="exploration"),
              *_regions({2: 50.0, 3: 25.0}, "one-thermal"),
              _approximated(),
-             Check("genomes_level1", "level 1 basis family", "family", ref="first_families",
-                   reason="ga-choice", row="ch10/one-mgap-storage"),
-             Check("genomes_final", "final level basis family", "family", ref="final_families",
-                   reason="ga-choice", row="ch10/one-mgap-storage"),
+             *_families("ch10/one-mgap-storage"),
              *_storage(True, "ch10/one-mgap-storage"),
          )),
     Case(name="thermal-2d-multi-pc", chapter="ch10", preset="thermal-2d-multi-pc",
@@ -456,10 +462,7 @@ CASES: tuple[Case, ...] = (
          checks=(
              *_states("thermal-field", single=False),
              _approximated(),
-             Check("genomes_level1", "level 1 basis family", "family", ref="first_families",
-                   reason="ga-choice", row="ch10/several-mgap-storage"),
-             Check("genomes_final", "final level basis family", "family", ref="final_families",
-                   reason="ga-choice", row="ch10/several-mgap-storage"),
+             *_families("ch10/several-mgap-storage"),
              Check("pairs_multi", "multi-resolution state-action pairs", "count",
                    ref="pairs_multi", reason="thermal-field", row="ch10/several-mgap-storage"),
              *_storage(True, "ch10/several-mgap-storage"),
