@@ -9,11 +9,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from mgap_jax.envs import pendulum
 from scipy.integrate import solve_ivp
 
 from mgap_jax.config import ConfigError
 from mgap_jax.core import quantized
+from mgap_jax.envs import pendulum
 from mgap_jax.report import plots_dynamic
 
 PARAMS = pendulum.PendulumParams()

@@ -12,9 +12,9 @@ import textwrap
 
 import pytest
 from conftest import BowlProblem, bowl_config
-from mgap_jax.envs import PROBLEMS
 
 from mgap_jax import config as config_module
+from mgap_jax.envs import PROBLEMS
 from mgap_jax.runs import sweep
 
 SCRIPT = textwrap.dedent("""

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 from conftest import BowlProblem, bowl_config
-from mgap_jax.envs import PROBLEMS
 
 from mgap_jax import cli
 from mgap_jax.config import ConfigError
+from mgap_jax.envs import PROBLEMS
 from mgap_jax.runs import driver, sweep
 
 

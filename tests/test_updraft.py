@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
 from mgap_jax.envs.updraft import (
     UpdraftField,
     allen_updraft_count,

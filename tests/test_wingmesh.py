@@ -7,6 +7,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
 from mgap_jax.envs import naca, wingmesh
 
 
