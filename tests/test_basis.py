@@ -21,7 +21,7 @@ def _index(family, b):
 
 def test_genome_numbering_and_words():
     assert B.genome_bits(_index(3, 9)) == "0111001"
-    assert B.genome_index("0111001") == 57
+    assert B.parse_genome("0111001") == 57
     assert B.genome_bits(0) == "0000000" and B.genome_bits(127) == "1111111"
     assert B.describe(57, 2) == "cubic spline interpolation, 11 knots per axis (121)"
     assert B.describe(2, 2) == "polynomial of total degree 2 (6 terms)"
@@ -300,8 +300,8 @@ def test_chapter_iv_quadratic(x64):
     table = np.asarray(B.fitness_table(x[:, None], y, fitness="mse"))
     assert table.dtype == np.float64
     assert table.min() < 1e-18
-    assert table[B.genome_index("0000010")] < 1e-18
-    assert table[B.genome_index("0000001")] > 1.0
+    assert table[B.parse_genome("0000010")] < 1e-18
+    assert table[B.parse_genome("0000001")] > 1.0
 
 
 @pytest.mark.slow  # about 7 s on 2 cores
@@ -312,8 +312,8 @@ def test_chapter_iv_rosenbrock(x64):
     tables = np.asarray(B.fitness_tables(p, np.stack([z, 2 * z]), fitness="mse"))
     assert tables.shape == (2, 128)
     assert tables[0].min() < 1e-16
-    assert tables[0][B.genome_index("0000100")] < 1e-16
-    assert tables[0][B.genome_index("0000011")] > 1.0
+    assert tables[0][B.parse_genome("0000100")] < 1e-16
+    assert tables[0][B.parse_genome("0000011")] > 1.0
     np.testing.assert_allclose(tables[1], 4 * tables[0], rtol=1e-6, atol=1e-15)
     assert np.all(np.isfinite(tables))
 

@@ -207,7 +207,7 @@ def _held_out_check(ndim, n, max_gene, seed=0):
     out = []
     for row, name in enumerate(names):
         chosen = approximation.fit(x, ys[row], max_gene=max_gene)
-        index = B.genome_index(chosen.genome)
+        index = B.parse_genome(chosen.genome)
         out.append((name, chosen.describe(), fresh_mse[row, index], best[row],
                     B.n_basis(index, ndim) >= n, 1e-9 * np.var(truth[row])))
     return out
@@ -270,7 +270,7 @@ def test_the_default_generalizes_in_2d(x64):
                     best = min(best, np.mean((pred - f(fresh)) ** 2))
             chosen = approximation.fit(x, y)
             error = np.mean((chosen.predict(fresh) - f(fresh)) ** 2)
-            wide = B.n_basis(B.genome_index(chosen.genome), 2) >= 200
+            wide = B.n_basis(B.parse_genome(chosen.genome), 2) >= 200
             rows.append((f"{name}, noise {noise}", chosen.describe(), error, best, wide,
                          1e-9 * np.var(f(fresh))))
     _assert_generalizes(rows)
@@ -296,7 +296,7 @@ def test_eq_4_8_picks_an_interpolant_that_is_poor_off_the_data(x64):
     new = approximation.fit(x, y)
     old_error = np.mean((old.predict(fresh) - truth) ** 2)
     new_error = np.mean((new.predict(fresh) - truth) ** 2)
-    assert B.n_basis(B.genome_index(old.genome), 2) > 200 and old_error > 1.0
+    assert B.n_basis(B.parse_genome(old.genome), 2) > 200 and old_error > 1.0
     assert new_error < 1e-12 and np.isfinite(new.held_out_mse)
     assert new.training_mse <= new.held_out_mse
 
