@@ -186,8 +186,13 @@ class LearningConfig:
     boundary_reward: float = field(default=-1.0, metadata=_reward)
     goal_reward: float = field(default=20.0, metadata=_reward)
     chunk: int = field(default=16384, metadata=check(lambda v: v >= 16, "an integer >= 16"))
-    items_in_parallel: int = field(
-        default=0, metadata=check(lambda v: v >= 0, "an integer >= 0 (0: one after another)")
+    # "auto": by the backend (vmapped on an accelerator, one after another on a CPU); false or
+    # 0: one after another; true: all items vmapped; k >= 1: groups of k items vmapped
+    items_in_parallel: bool | int | str = field(
+        default="auto",
+        metadata=check(lambda v: v == "auto" if isinstance(v, str) else v is True or v >= 0,
+                       '"auto", true, false or an integer >= 0 (0 or false: one after another; '
+                       'true: all at once)'),
     )
 
 
@@ -429,7 +434,13 @@ SECTIONS = {
 
 
 def from_dict(data: Mapping[str, Any]) -> Config:
-    """A :class:`Config` from nested mappings (as read from TOML)."""
+    """A :class:`Config` from nested mappings (as read from TOML).
+
+    ``[problem] name`` may be left out when the run is given its problem
+    (``mgap_jax.run(config, problem=...)`` takes the name from it); a run that builds its
+    problem from the configuration refuses a configuration without it
+    (:func:`mgap_jax.runs.driver.build_problem`).
+    """
     data = dict(data)
     unknown = sorted(set(data) - set(SECTIONS) - {"problem", "name", "description"})
     if unknown:
@@ -439,9 +450,9 @@ def from_dict(data: Mapping[str, Any]) -> Config:
     if isinstance(data.get("aag"), Mapping) and "gw" in data["aag"]:  # never read: refused
         raise ConfigError("is the problem's goal factor: set [problem] goal_factor (the thermal, "
                           "airfoil and wing problems take it)", key="aag.gw")
-    problem = data.get("problem")
-    if not isinstance(problem, Mapping) or "name" not in problem:
-        raise ConfigError("problem.name: missing (required: which problem to learn)")
+    problem = data.get("problem", {})
+    if not isinstance(problem, Mapping):
+        raise ConfigError(f"expected a table of keys, got {problem!r}", key="problem")
     texts = {}
     for key in ("name", "description"):
         texts[key] = data.get(key, "")

@@ -219,6 +219,67 @@ def block_uniforms(key, stream, shape: tuple[int, ...], dtype=None, *,
     return (raw >> 8).astype(dtype) * jnp.asarray(2.0**-24, dtype)
 
 
+# ------------------------------------------------------------------------- the backend's choices
+
+#: ``items_in_parallel``'s default: the items of a compiled learning call run in parallel
+#: (vmapped) on an accelerator and one after another (``jax.lax.map``) on a CPU.
+AUTO = "auto"
+
+
+def check_items_in_parallel(setting: Any, name: str = "items_in_parallel") -> None:
+    """Refuse an ``items_in_parallel`` setting that is not ``"auto"``, ``None``, a bool or an
+    integer >= 0 (``ValueError`` naming ``name``)."""
+    valid = (setting is None or setting == AUTO or isinstance(setting, bool)
+             or (isinstance(setting, int) and setting >= 0))
+    if not valid:
+        raise ValueError(f'{name}: expected "auto", None, true, false or an integer >= 0, '
+                         f"got {setting!r}")
+
+
+def platform_of(tree: Any = None) -> str:
+    """The platform (``"cpu"``, ``"gpu"``, ``"tpu"``...) that the JAX arrays of ``tree`` live on;
+    JAX's default backend when ``tree`` holds none (host arrays go there when computed on)."""
+    for leaf in jax.tree_util.tree_leaves(tree):
+        if isinstance(leaf, jax.Array) and not isinstance(leaf, jax.core.Tracer):
+            return next(iter(leaf.sharding.device_set)).platform
+    return jax.default_backend()
+
+
+def items_per_group(setting: Any, items: int, platform: str) -> int | None:
+    """The ``batch_size`` of ``jax.lax.map`` over ``items`` independent items.
+
+    Args:
+      setting: ``"auto"`` or ``None`` (by the backend: all items in parallel on an accelerator,
+        one after another on a CPU, where each item keeps XLA's fast scalar loop), ``True``
+        (all in parallel), ``False`` or ``0`` (one after another), an integer ``k >= 1``
+        (groups of ``k`` vmapped items).
+      items: how many items the call maps over.
+      platform: where it runs (:func:`platform_of`).
+
+    Returns:
+      ``None`` for one item after another, else the group size.
+
+    >>> items_per_group("auto", 8, "cpu") is None, items_per_group("auto", 8, "gpu")
+    (True, 8)
+    """
+    check_items_in_parallel(setting)
+    if setting is None or setting == AUTO:
+        setting = platform != "cpu"
+    if setting is True:
+        return max(int(items), 1)
+    if setting is False or setting == 0:
+        return None
+    return int(setting)
+
+
+def donates(platform: str) -> bool:
+    """Whether a compiled learner donates its state's buffers on ``platform``: on an
+    accelerator (the state's memory is reused for the result, and the state passed in is
+    consumed), not on a CPU, where the saving is one copy of the tables per call and a donated
+    state could not be used again."""
+    return platform != "cpu"
+
+
 # ----------------------------------------------------------------------------------- contract
 
 

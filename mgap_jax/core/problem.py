@@ -9,12 +9,15 @@ goal of level ``j`` is a band ``|metric - goal_value| <= gr^j`` (or a one-sided 
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+import math
+from abc import ABC, ABCMeta, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from mgap_jax.core.qlearning import REWARDS
 
 GOAL_KINDS = ("band", "at_least", "at_most")
 
@@ -42,10 +45,31 @@ class Goal:
         return metric <= self.value
 
 
-class GridProblem(ABC):
+class _Checked(ABCMeta):
+    """Checks a grid problem's attributes once it is built (after the outermost ``__init__``,
+    whether or not it calls ``super().__init__``)."""
+
+    def __call__(cls, *args, **kwargs):
+        problem = super().__call__(*args, **kwargs)
+        problem.validate()
+        return problem
+
+
+def _finite_numbers(value) -> bool:
+    try:
+        numbers = [float(v) for v in value]
+    except (TypeError, ValueError):
+        return False
+    return len(numbers) >= 1 and all(math.isfinite(v) for v in numbers)
+
+
+class GridProblem(ABC, metaclass=_Checked):
     """Base class of the problems learned on grids (airfoil, wing, thermals).
 
-    Subclasses set the attributes below and implement :meth:`features`.
+    Subclasses set the attributes below and implement :meth:`features`. The attributes are
+    checked when the problem is built, and again when the driver starts a run
+    (:meth:`validate`): a missing or invalid one raises a one-line ``TypeError`` or
+    ``ValueError`` naming it, e.g. ``MyProblem.name: expected a non-empty string, got None``.
 
     Attributes:
       name: problem name (``"thermal"``).
@@ -70,6 +94,74 @@ class GridProblem(ABC):
     @property
     def ndim(self) -> int:
         return len(self.lower)
+
+    def validate(self) -> None:
+        """Check the attributes the learner relies on.
+
+        Raises:
+          TypeError, ValueError: the first attribute that is missing or invalid, in one line
+            naming it and what was expected (``Design.reward: expected one of ('sparse',
+            'gradient', 'thermal'), got 'smooth'``).
+        """
+        where = type(self).__name__
+
+        def get(name):
+            value = getattr(self, name, None)
+            if value is None:
+                raise TypeError(f"{where}.{name}: missing (expected {expected[name]}), got None")
+            return value
+
+        expected = {
+            "name": "a non-empty string",
+            "lower": "a list of finite numbers, one per state",
+            "upper": "a list of finite numbers, one per state",
+            "spacing": "a list of positive numbers, one per state",
+            "reward": f"one of {REWARDS}",
+            "goal": "a mgap_jax.core.problem.Goal",
+            "state_names": "a list of strings, one per state",
+            "state_units": "a list of strings, one per state",
+        }
+        name = getattr(self, "name", None)
+        if not isinstance(name, str) or not name:
+            raise TypeError(f"{where}.name: expected a non-empty string, got {name!r}")
+        bounds = {}
+        for key in ("lower", "upper", "spacing"):
+            value = get(key)
+            if isinstance(value, str) or not _finite_numbers(value):
+                raise ValueError(f"{where}.{key}: expected {expected[key]}, got {value!r}")
+            bounds[key] = [float(v) for v in value]
+        n = len(bounds["lower"])
+        for key in ("upper", "spacing"):
+            if len(bounds[key]) != n:
+                raise ValueError(f"{where}.{key}: expected {n} values (as lower), got "
+                                 f"{len(bounds[key])}")
+        for i, (lo, hi, h) in enumerate(zip(bounds["lower"], bounds["upper"], bounds["spacing"],
+                                            strict=True)):
+            if not lo < hi:
+                raise ValueError(f"{where}.upper: expected upper > lower on every state, got "
+                                 f"{hi:g} <= {lo:g} (state {i})")
+            if not h > 0:
+                raise ValueError(f"{where}.spacing: expected {expected['spacing']}, got "
+                                 f"{h:g} (state {i})")
+        for key in ("state_names", "state_units"):
+            value = get(key)
+            if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+                raise TypeError(f"{where}.{key}: expected {expected[key]}, got {value!r}")
+            if len(value) != n:
+                raise ValueError(f"{where}.{key}: expected {n} entries (one per state), got "
+                                 f"{len(value)}")
+        reward = get("reward")
+        if reward not in REWARDS:
+            raise ValueError(f"{where}.reward: expected {expected['reward']}, got {reward!r}")
+        goal = get("goal")
+        if not isinstance(goal, Goal):
+            raise TypeError(f"{where}.goal: expected {expected['goal']}, got "
+                            f"{type(goal).__name__}")
+        factor = getattr(self, "goal_factor", None)
+        if factor is not None and (isinstance(factor, bool) or not isinstance(factor, int | float)
+                                   or not 0 < factor <= 1):
+            raise ValueError(f"{where}.goal_factor: expected None or a number in (0, 1], got "
+                             f"{factor!r}")
 
     @abstractmethod
     def features(self, points: np.ndarray) -> dict[str, np.ndarray]:

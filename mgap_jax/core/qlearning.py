@@ -28,6 +28,8 @@ This is one of the two :class:`mgap_jax.core.learning.TabularLearner` implementa
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -40,8 +42,8 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from mgap_jax.core import learning
-from mgap_jax.core.grids import action_move
-from mgap_jax.core.learning import Hyper, Schedule, uniform_index
+from mgap_jax.core.grids import Grid, action_move
+from mgap_jax.core.learning import Hyper, Schedule, make_hyper, uniform_index
 
 REWARDS = ("sparse", "gradient", "thermal")
 
@@ -127,8 +129,11 @@ class GridSpec:
       gamma_episodes: episodes over which gamma goes linearly from start to end.
       block_episodes: most episodes one block (between two pauses) may run.
       chunk: steps whose random numbers are drawn in one call.
-      items_in_parallel: ``None`` runs the items one after another inside the compiled call;
-        an integer vmaps groups of that many items.
+      items_in_parallel: ``"auto"`` or ``None`` (the default) lets the backend choose: the
+        items one after another inside the compiled call on a CPU, all of them vmapped on an
+        accelerator; ``False`` or ``0`` one after another, ``True`` all vmapped, an integer
+        ``k >= 1`` vmaps groups of ``k`` items (:func:`mgap_jax.core.learning.items_per_group`).
+        The numbers are the same either way.
     """
 
     reward: str = "gradient"
@@ -136,12 +141,19 @@ class GridSpec:
     gamma_episodes: int = 0
     block_episodes: int = 200
     chunk: int = 16384
-    items_in_parallel: int | None = None
+    items_in_parallel: int | bool | str | None = learning.AUTO
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward: expected one of {REWARDS}, got {self.reward!r}")
         Schedule(self.epsilon_episodes, self.gamma_episodes)  # checks the counts
+        learning.check_items_in_parallel(self.items_in_parallel)
+
+    def resolved(self, items: int, platform: str) -> GridSpec:
+        """This spec with ``items_in_parallel`` as the group size (or ``False``) that a call over
+        ``items`` items on ``platform`` uses (:func:`mgap_jax.core.learning.items_per_group`)."""
+        size = learning.items_per_group(self.items_in_parallel, items, platform)
+        return dataclasses.replace(self, items_in_parallel=False if size is None else size)
 
     @property
     def schedule(self) -> Schedule:
@@ -159,6 +171,125 @@ def init_state(n_vertices: int, n_actions: int, dtype=jnp.float32) -> GridState:
         step=jnp.int32(0),
         episodes=jnp.int32(0),
         steps=jnp.int32(0),
+    )
+
+
+def padded_size(n_vertices: int) -> int:
+    """A vertex count padded to the next power of two (at least 64), so that levels and problems
+    of similar size share one compiled program (what the driver pads its regions to)."""
+    return max(64, 1 << (int(n_vertices) - 1).bit_length())
+
+
+def region_tables(grids: Sequence[Grid], metrics: Sequence[np.ndarray],
+                  goals: Sequence[np.ndarray], sinks: Sequence[np.ndarray] | None = None, *,
+                  n_vertices: int | None = None, dtype=None) -> RegionTables:
+    """The :class:`RegionTables` of regions, stacked and padded to one vertex count, as
+    :func:`learn_batch` and :func:`mgap_jax.core.policy.evaluate_batch` take them.
+
+    Args:
+      grids: each region's :class:`~mgap_jax.core.grids.Grid`.
+      metrics: each region's metric at its grid's vertices ``(V_r,)`` (a problem's
+        ``features(grid.vertices())["metric"]``).
+      goals: each region's pseudo-goals ``(V_r,)`` bool (a problem's ``goal_mask``).
+      sinks: each region's sink vertices ``(V_r,)`` bool (the thermal reward's); none by
+        default.
+      n_vertices: the padded vertex count ``V``; :func:`padded_size` of the largest region by
+        default.
+      dtype: the float dtype of the metric and coordinates
+        (:func:`mgap_jax.core.learning.float_dtype` by default).
+
+    Returns:
+      :class:`RegionTables` with a leading axis of regions ``R``.
+
+    Examples:
+      >>> from mgap_jax.core.grids import Grid
+      >>> grid = Grid.make((0.0, 0.0), (4.0, 4.0), (1.0, 1.0))
+      >>> metric = -((grid.vertices() - 2.0) ** 2).sum(axis=1)
+      >>> tables = region_tables([grid], [metric], [metric >= -1.0])
+      >>> tables.metric.shape, int(tables.n_starts[0])
+      ((1, 64), 20)
+    """
+    dtype = learning.float_dtype() if dtype is None else dtype
+    if sinks is None:
+        sinks = [np.zeros(grid.size, bool) for grid in grids]
+    if not len(grids) == len(metrics) == len(goals) == len(sinks) >= 1:
+        raise ValueError(f"region_tables: expected one metric, goal and sink per grid (at least "
+                         f"one), got {len(grids)} grids, {len(metrics)} metrics, {len(goals)} "
+                         f"goals, {len(sinks)} sinks")
+    largest = max(grid.size for grid in grids)
+    n_vertices = padded_size(largest) if n_vertices is None else int(n_vertices)
+    if n_vertices < largest:
+        raise ValueError(f"n_vertices: expected at least {largest} (the largest region), "
+                         f"got {n_vertices}")
+
+    def pad(values, fill):
+        out = np.full((n_vertices,) + values.shape[1:], fill, dtype=values.dtype)
+        out[: values.shape[0]] = values
+        return out
+
+    rows = []
+    for grid, metric, goal, sink in zip(grids, metrics, goals, sinks, strict=True):
+        metric, goal, sink = np.asarray(metric), np.asarray(goal, bool), np.asarray(sink, bool)
+        for name, values in (("metric", metric), ("goal", goal), ("sink", sink)):
+            if values.shape != (grid.size,):
+                raise ValueError(f"region_tables: expected a {name} of shape ({grid.size},) "
+                                 f"(one per vertex), got {values.shape}")
+        starts = np.flatnonzero(~goal).astype(np.int32)
+        rows.append(RegionTables(
+            metric=pad(metric.astype(np.float64), 0.0),
+            goal=pad(goal, False),
+            sink=pad(sink, False),
+            coords=pad(grid.vertices(), 0.0),
+            starts=pad(starts, 0),
+            n_starts=np.int32(len(starts)),
+            shape=np.asarray(grid.shape, np.int32),
+            strides=np.asarray(grid.strides, np.int32),
+        ))
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *rows)
+    return stacked._replace(
+        metric=jnp.asarray(stacked.metric, dtype),
+        coords=jnp.asarray(stacked.coords, dtype),
+        goal=jnp.asarray(stacked.goal),
+        sink=jnp.asarray(stacked.sink),
+        starts=jnp.asarray(stacked.starts),
+        n_starts=jnp.asarray(stacked.n_starts),
+        shape=jnp.asarray(stacked.shape),
+        strides=jnp.asarray(stacked.strides),
+    )
+
+
+def grid_params(shape: tuple[int, int], *, goal_value, max_steps, alpha=0.01, gamma=0.7,
+                epsilon_start=1.0, epsilon_end=1.0, gamma_start=None, boundary_reward=-1.0,
+                goal_reward=20.0, sink_scale=0.0, dtype=None) -> GridParams:
+    """:class:`GridParams` for ``shape = (B, R)`` items from numbers (the defaults are
+    ``[learning]``'s).
+
+    Every value is broadcast to ``(B, R)``: a number for all items, or an array (``(R,)`` per
+    region, ``(B, 1)`` per run). ``max_steps`` is int32; the others are ``dtype``
+    (:func:`mgap_jax.core.learning.float_dtype` by default). ``sink_scale`` only enters the
+    thermal reward (Eq. 10.2; the driver's is ``problem.sink_scale(level, gf)``).
+
+    Examples:
+      >>> params = grid_params((2, 1), goal_value=0.0, max_steps=40, alpha=[[0.1], [0.2]])
+      >>> params.hyper.alpha.shape, params.max_steps.dtype.name
+      ((2, 1), 'int32')
+    """
+    dtype = learning.float_dtype() if dtype is None else dtype
+
+    def array(value):  # lists as arrays (jnp.full takes numbers and arrays)
+        return value if value is None or np.isscalar(value) else np.asarray(value)
+
+    def full(value):
+        return jnp.full(shape, array(value), dtype)
+
+    return GridParams(
+        hyper=make_hyper(*(array(v) for v in (alpha, gamma, epsilon_start, epsilon_end,
+                                              gamma_start)), shape=shape, dtype=dtype),
+        goal_value=full(goal_value),
+        boundary_reward=full(boundary_reward),
+        goal_reward=full(goal_reward),
+        sink_scale=full(sink_scale),
+        max_steps=jnp.broadcast_to(jnp.asarray(np.asarray(max_steps, np.int32)), shape),
     )
 
 
@@ -441,25 +572,59 @@ def _learn_batch(spec: GridSpec, tables: RegionTables, params: GridParams, state
         item_tables = jax.tree_util.tree_map(lambda a: a[region], tables)
         return learn_item(spec, item_tables, item_params, item_state, item_key, item_target)
 
-    out = jax.lax.map(one, (*flat, region_of_item), batch_size=spec.items_in_parallel)
+    # the callers resolve "auto" for the state's platform (GridSpec.resolved)
+    size = learning.items_per_group(spec.items_in_parallel, batch * regions,
+                                    learning.platform_of())
+    out = jax.lax.map(one, (*flat, region_of_item), batch_size=size)
     return jax.tree_util.tree_map(lambda a: a.reshape((batch, regions) + a.shape[1:]), out)
 
 
-learn_batch = jax.jit(_learn_batch, static_argnums=0, donate_argnums=3)
-learn_batch.__doc__ = """Learn a batch of runs x regions until each reaches its episode target.
+# The same program twice: donating the state (accelerators) and keeping it (CPU).
+_learn_batch_kept = jax.jit(_learn_batch, static_argnums=0)
+_learn_batch_donated = jax.jit(_learn_batch, static_argnums=0, donate_argnums=3)
 
-Args:
-  spec: static choices (:class:`GridSpec`).
-  tables: :class:`RegionTables` stacked over regions, leading axis ``R``.
-  params: :class:`GridParams` with leading axes ``(B, R)``.
-  state: :class:`GridState` with leading axes ``(B, R)`` (donated).
-  keys: ``(B, R)`` PRNG keys of this block.
-  target_episodes: ``(B, R)`` int32, episodes to have finished on this level when the block
-    returns; an item whose target is already met (a stopped run or region) does nothing.
 
-Returns:
-  The new :class:`GridState`, leading axes ``(B, R)``.
-"""
+def learn_batch(spec: GridSpec, tables: RegionTables, params: GridParams, state: GridState,
+                keys, target_episodes) -> GridState:
+    """Learn a batch of runs x regions until each reaches its episode target (one compiled
+    call).
+
+    Args:
+      spec: static choices (:class:`GridSpec`); its ``items_in_parallel`` is resolved for the
+        platform the state lives on (:meth:`GridSpec.resolved`).
+      tables: :class:`RegionTables` stacked over regions, leading axis ``R``
+        (:func:`region_tables`).
+      params: :class:`GridParams` with leading axes ``(B, R)`` (:func:`grid_params`).
+      state: :class:`GridState` with leading axes ``(B, R)`` (:meth:`GridLearner.init_state`).
+        On a CPU it is left as it is and may be used again; on an accelerator its buffers are
+        donated to the result: the state passed in is consumed (its arrays are deleted), so
+        keep the returned state, or pass a copy.
+      keys: ``(B, R)`` PRNG keys of this block.
+      target_episodes: ``(B, R)`` int32, episodes to have finished on this level when the block
+        returns; an item whose target is already met (a stopped run or region) does nothing.
+
+    Returns:
+      The new :class:`GridState`, leading axes ``(B, R)``.
+
+    Examples:
+      Two runs of one region, from the public builders:
+
+      >>> from mgap_jax.core.grids import Grid
+      >>> grid = Grid.make((0.0, 0.0), (4.0, 4.0), (1.0, 1.0))
+      >>> metric = -((grid.vertices() - 2.0) ** 2).sum(axis=1)
+      >>> tables = region_tables([grid], [metric], [metric >= -1.0])
+      >>> spec = GridSpec(block_episodes=50)
+      >>> params = grid_params((2, 1), goal_value=0.0, max_steps=40)
+      >>> state = GridLearner(spec, tables).init_state(2)
+      >>> keys = jax.random.split(jax.random.key(0), 2).reshape(2, 1)
+      >>> state = learn_batch(spec, tables, params, state, keys, jnp.full((2, 1), 50))
+      >>> state.episodes.tolist()
+      [[50], [50]]
+    """
+    platform = learning.platform_of(state)
+    spec = spec.resolved(int(np.prod(np.shape(keys)[:2])), platform)
+    compiled = _learn_batch_donated if learning.donates(platform) else _learn_batch_kept
+    return compiled(spec, tables, params, state, keys, target_episodes)
 
 
 _SHARDED: dict = {}
@@ -476,13 +641,16 @@ def learn_runs(spec: GridSpec, tables: RegionTables, params: GridParams, state: 
     devices = tuple(jax.local_devices() if devices is None else devices)
     if len(devices) < 2 or keys.shape[0] % len(devices):
         return learn_batch(spec, tables, params, state, keys, target_episodes)
+    platform = devices[0].platform
+    spec = spec.resolved(keys.shape[0] // len(devices) * keys.shape[1], platform)
     compiled = _SHARDED.get((spec, devices))
     if compiled is None:
         mesh = Mesh(np.array(devices), ("runs",))
         split = jax.shard_map(partial(_learn_batch, spec), mesh=mesh,
                               in_specs=(P(), P("runs"), P("runs"), P("runs"), P("runs")),
                               out_specs=P("runs"), check_vma=False)
-        compiled = _SHARDED[(spec, devices)] = jax.jit(split, donate_argnums=2)
+        donate = (2,) if learning.donates(platform) else ()
+        compiled = _SHARDED[(spec, devices)] = jax.jit(split, donate_argnums=donate)
     return compiled(tables, params, state, keys, target_episodes)
 
 
@@ -517,7 +685,8 @@ class GridLearner:
     def init_state(self, runs: int, q=None, dtype=None) -> GridState:
         """A fresh state ``(runs, R)``; ``q`` ``(runs, R, V, 2N)`` the initial action values
         (zero by default); ``dtype`` that of the tables' metric by default. Every item's
-        arrays are its own copy (the state is donated to :func:`learn_batch`)."""
+        arrays are its own copy (on an accelerator the state is donated to
+        :func:`learn_batch`)."""
         dtype = self.tables.metric.dtype if dtype is None else dtype
         regions = self.tables.metric.shape[0]
         fresh = init_state(self.n_vertices, self.n_actions, dtype)

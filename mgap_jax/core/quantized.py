@@ -38,12 +38,12 @@ episodes end and restart in place; the random numbers of a block are drawn in on
 start (one uniform a step for the action, ``N`` a step for the start state of an episode that
 begins there; no per-step key splitting). Blocks are counted in decisions rather than episodes
 because episodes batched together wait for the longest of them: here a run only waits at the
-very end of a level. The runs of the batch go through ``jax.lax.map``; ``runs_in_parallel``
-vmaps groups of that many runs instead (same numbers, same results). On CPU the map is 2.5 to 4
-times faster (measured on 2 cores: 2.2 M against 0.85 M decisions per second for a batch of 8),
-as for the grid learner, because each
-run keeps XLA's scalar loop and its table reads and writes stay plain loads and stores; on an
-accelerator, vmapping (``runs_in_parallel`` = the batch) is the choice.
+very end of a level. On a CPU the runs of the batch go through ``jax.lax.map`` by default
+(``runs_in_parallel`` vmaps groups of runs instead: same numbers, same results); there the map is
+2.5 to 4 times faster (measured on 2 cores: 2.2 M against 0.85 M decisions per second for a
+batch of 8), as for the grid learner, because each run keeps XLA's scalar loop and its table
+reads and writes stay plain loads and stores; on an accelerator, vmapping the whole batch is the
+choice, and the default there.
 
 Exploration: the dissertation does not give it. **Decision:** epsilon from 1 (fully random) to 0
 (greedy) linearly over the first 80 % of each level's episodes (4000 of 5000), then greedy: the
@@ -67,6 +67,7 @@ whose outer regions all contain the state (SPEC-ENVS 6.1: outside band 1 level 1
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -493,8 +494,11 @@ class QuantizedSettings:
         stream: results depend on it).
       carry_over: start a finer level from the coarser level's values
         (:func:`carry_over_nearest`).
-      runs_in_parallel: ``None`` runs the batch's runs one after another inside the compiled
-        call (fastest on CPU), an integer vmaps groups of that many runs (same results).
+      runs_in_parallel: ``"auto"`` or ``None`` (the default) lets the backend choose: the
+        runs one after another inside the compiled call on a CPU (fastest there), all vmapped
+        on an accelerator; ``False`` or ``0`` one after another, ``True`` all vmapped, an
+        integer ``k >= 1`` vmaps groups of ``k`` runs (same results;
+        :func:`mgap_jax.core.learning.items_per_group`).
     """
 
     alpha: float = 0.01
@@ -505,7 +509,7 @@ class QuantizedSettings:
     episodes: int = 5000
     block_steps: int = 1024
     carry_over: bool = True
-    runs_in_parallel: int | None = None
+    runs_in_parallel: int | bool | str | None = None
 
     def __post_init__(self) -> None:
         if not 0 < self.alpha <= 1:
@@ -521,10 +525,7 @@ class QuantizedSettings:
             raise ValueError(f"episodes: expected >= 1, got {self.episodes}")
         if self.block_steps < 1:
             raise ValueError(f"block_steps: expected >= 1, got {self.block_steps}")
-        if self.runs_in_parallel is not None and self.runs_in_parallel < 1:
-            raise ValueError(
-                f"runs_in_parallel: expected None or >= 1, got {self.runs_in_parallel}"
-            )
+        learning.check_items_in_parallel(self.runs_in_parallel, "runs_in_parallel")
 
     @property
     def schedule(self) -> Schedule:
@@ -737,13 +738,20 @@ def _learn_run(problem, level_index, settings, params: Hyper, learner: Quantized
     return jax.lax.while_loop(going, block, (learner, jnp.int32(0)))[0]
 
 
-@partial(jax.jit, static_argnames=("problem", "level_index", "settings"), donate_argnums=(4,))
-def _learn_batch(problem, level_index, settings, params, learners, keys, targets):
+def _map_runs(problem, level_index, settings, params, learners, keys, targets):
     run = partial(_learn_run, problem, level_index, settings)
-    return jax.lax.map(
-        lambda item: run(*item), (params, learners, keys, targets),
-        batch_size=settings.runs_in_parallel
-    )
+    # settings.runs_in_parallel is resolved for the platform by QuantizedLearner.learn
+    size = learning.items_per_group(settings.runs_in_parallel, keys.shape[0],
+                                    learning.platform_of())
+    return jax.lax.map(lambda item: run(*item), (params, learners, keys, targets),
+                       batch_size=size)
+
+
+# The same program twice: keeping the state (CPU: it may be used again) and donating it
+# (accelerators: the state passed in is consumed).
+_STATIC = ("problem", "level_index", "settings")
+_learn_batch = jax.jit(_map_runs, static_argnames=_STATIC)
+_learn_batch_donated = jax.jit(_map_runs, static_argnames=_STATIC, donate_argnums=(4,))
 
 
 @dataclass(frozen=True, eq=False)
@@ -774,7 +782,8 @@ class QuantizedLearner:
 
     def init_state(self, runs: int, q=None) -> QuantizedState:
         """A fresh state ``(runs,)``; ``q`` ``(runs, V, A)`` the initial action values (zero by
-        default). Every run's arrays are its own copy (the state is donated to ``learn``)."""
+        default). Every run's arrays are its own copy (on an accelerator the state is donated
+        to ``learn``)."""
         fresh = init_state(self.problem, self.level_index, self.settings.episodes)
         state = jax.tree_util.tree_map(
             lambda a: jnp.array(jnp.broadcast_to(a, (runs,) + a.shape)), fresh
@@ -789,12 +798,18 @@ class QuantizedLearner:
               ) -> QuantizedState:
         """Learn every run until it has ``target_episodes`` ``(B,)`` episodes (at most, and by
         default, ``settings.episodes``); ``params`` ``(B,)`` (``settings.hyper(B)``), ``keys``
-        ``(B,)`` (:func:`run_keys`). The state is donated."""
+        ``(B,)`` (:func:`run_keys`). On a CPU the state is left as it is (it may be used
+        again); on an accelerator it is donated: the state passed in is consumed, keep the
+        returned one. ``settings.runs_in_parallel`` is resolved for the state's platform."""
         chex.assert_rank(keys, 1)
         runs = keys.shape[0]
         targets = jnp.broadcast_to(_target(self.settings, target_episodes), (runs,))
-        return _learn_batch(self.problem, self.level_index, self.settings, params, state, keys,
-                            targets)
+        platform = learning.platform_of(state)
+        size = learning.items_per_group(self.settings.runs_in_parallel, runs, platform)
+        settings = dataclasses.replace(self.settings,
+                                       runs_in_parallel=False if size is None else size)
+        compiled = _learn_batch_donated if learning.donates(platform) else _learn_batch
+        return compiled(self.problem, self.level_index, settings, params, state, keys, targets)
 
     def greedy_policy(self, q) -> jax.Array:
         """``argmax_a Q`` per vertex (:func:`mgap_jax.core.learning.greedy_policy`)."""

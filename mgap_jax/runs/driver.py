@@ -28,7 +28,7 @@ import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -42,7 +42,7 @@ from mgap_jax.core import qlearning as ql
 from mgap_jax.core import regions as roi
 from mgap_jax.core.ga_policy import GAPolicy
 from mgap_jax.core.grids import Grid
-from mgap_jax.core.learning import Hyper, float_dtype, make_hyper
+from mgap_jax.core.learning import Hyper, float_dtype
 from mgap_jax.core.problem import GridProblem, problem_section
 from mgap_jax.core.quantized import QuantizedProblem
 from mgap_jax.envs import PROBLEMS, airfoil, thermal, wing
@@ -79,11 +79,40 @@ def build_problem(config: Config) -> Problem:
     """The problem named by ``config.problem``: a :class:`~mgap_jax.core.problem.GridProblem`,
     or a :class:`~mgap_jax.core.quantized.QuantizedProblem` for the pendulum."""
     name = config.problem.get("name")
+    if name is None:
+        raise ConfigError("problem.name: missing (required: which problem to learn; or pass "
+                          "the problem itself, run(config, problem=...))")
     if name not in PROBLEMS:
         raise ConfigError(
             f"problem.name: unknown problem {name!r} (expected one of {', '.join(PROBLEMS)})"
         )
     return PROBLEMS[name](config.problem)
+
+
+def with_problem(config: Config, problem: Problem | None) -> Config:
+    """``config`` ready to run ``problem``: its ``[problem] name`` taken from the problem when
+    the configuration names none (a problem given to :func:`run` needs no entry in
+    :data:`mgap_jax.envs.PROBLEMS`). A grid problem's attributes are checked first
+    (:meth:`~mgap_jax.core.problem.GridProblem.validate`).
+
+    Raises:
+      ConfigError: no problem and no ``[problem] name``.
+      TypeError, ValueError: a grid problem's attribute is missing or invalid (the message
+        names it).
+    """
+    if problem is None:
+        if config.problem.get("name") is None:
+            build_problem(config)  # raises: which problem to learn
+        return config
+    if isinstance(problem, GridProblem):
+        problem.validate()
+    if config.problem.get("name") is not None:
+        return config
+    name = getattr(problem, "name", None)
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"{type(problem).__name__}.name: expected a non-empty string, "
+                        f"got {name!r}")
+    return config.replace(problem={"name": name})
 
 
 def problem_box(config) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
@@ -119,44 +148,14 @@ def _dtype(config: Config):
     return float_dtype(config.run.dtype)
 
 
-def _region_tables(regions: Sequence[_Region], n_vertices: int, dtype) -> ql.RegionTables:
-    def pad(values, fill):
-        out = np.full((n_vertices,) + values.shape[1:], fill, dtype=values.dtype)
-        out[: values.shape[0]] = values
-        return out
-
-    rows = []
-    for region in regions:
-        starts = np.flatnonzero(~region.goal).astype(np.int32)
-        rows.append(
-            ql.RegionTables(
-                metric=pad(region.metric.astype(np.float64), 0.0),
-                goal=pad(region.goal, False),
-                sink=pad(region.sink, False),
-                coords=pad(region.grid.vertices(), 0.0),
-                starts=pad(starts, 0),
-                n_starts=np.int32(len(starts)),
-                shape=np.asarray(region.grid.shape, np.int32),
-                strides=np.asarray(region.grid.strides, np.int32),
-            )
-        )
-    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *rows)
-    return stacked._replace(
-        metric=jnp.asarray(stacked.metric, dtype),
-        coords=jnp.asarray(stacked.coords, dtype),
-        goal=jnp.asarray(stacked.goal),
-        sink=jnp.asarray(stacked.sink),
-        starts=jnp.asarray(stacked.starts),
-        n_starts=jnp.asarray(stacked.n_starts),
-        shape=jnp.asarray(stacked.shape),
-        strides=jnp.asarray(stacked.strides),
-    )
-
-
-def _bucket(n: int) -> int:
-    """Pad a vertex count to the next power of two (at least 64), so that levels and problems of
-    similar size share one compiled program."""
-    return max(64, 1 << (int(n) - 1).bit_length())
+def region_tables(regions: Sequence[_Region], dtype=None) -> ql.RegionTables:
+    """The learner's tables of regions made by :func:`make_region`, padded to one vertex count
+    (:func:`mgap_jax.core.qlearning.padded_size` of the largest) as :func:`learn_level` pads
+    them (:func:`mgap_jax.core.qlearning.region_tables`)."""
+    return ql.region_tables([r.grid for r in regions], [r.metric for r in regions],
+                            [r.goal for r in regions], [r.sink for r in regions],
+                            n_vertices=ql.padded_size(max(r.grid.size for r in regions)),
+                            dtype=dtype)
 
 
 def _max_steps(config: Config, grid: Grid) -> int:
@@ -171,29 +170,21 @@ def _grid_spec(config: Config, problem: GridProblem) -> ql.GridSpec:
         gamma_episodes=settings.gamma_episodes,
         block_episodes=config.pc.every,
         chunk=settings.chunk,
-        items_in_parallel=settings.items_in_parallel or None,
+        items_in_parallel=settings.items_in_parallel,
     )
 
 
 def _grid_params(config: Config, problem: GridProblem, level: int, regions, n_runs: int,
                  dtype) -> ql.GridParams:
     settings = config.learning
-    n_regions = len(regions)
-    shape = (n_runs, n_regions)
-
-    def full(value):
-        return jnp.full(shape, value, dtype)
-
-    max_steps = np.array([_max_steps(config, r.grid) for r in regions], np.int32)
-    return ql.GridParams(
-        hyper=make_hyper(settings.alpha, settings.gamma, settings.epsilon_start,
-                           settings.epsilon_end, settings.gamma_start, shape=shape,
-                           dtype=dtype),
-        goal_value=full(problem.goal.value),
-        boundary_reward=full(settings.boundary_reward),
-        goal_reward=full(settings.goal_reward),
-        sink_scale=full(problem.sink_scale(level, config.aag.gf)),
-        max_steps=jnp.broadcast_to(jnp.asarray(max_steps), shape),
+    return ql.grid_params(
+        (n_runs, len(regions)),
+        alpha=settings.alpha, gamma=settings.gamma, epsilon_start=settings.epsilon_start,
+        epsilon_end=settings.epsilon_end, gamma_start=settings.gamma_start,
+        goal_value=problem.goal.value, boundary_reward=settings.boundary_reward,
+        goal_reward=settings.goal_reward, sink_scale=problem.sink_scale(level, config.aag.gf),
+        max_steps=np.array([_max_steps(config, r.grid) for r in regions], np.int32),
+        dtype=dtype,
     )
 
 
@@ -237,9 +228,18 @@ def _keys(seeds: Sequence[int], *path: int):
     return _fold_path(jnp.asarray(seeds, jnp.uint32), jnp.asarray(path, jnp.uint32))
 
 
-def _item_keys(seeds, level: int, regions: int | Sequence[int], pause: int, purpose: int):
-    """``(B, R)`` keys of one pause of one level (``purpose``: 0 learning, 1 rollouts);
-    ``regions`` is the region count or the index each region's keys are folded with."""
+def item_keys(seeds: Sequence[int], level: int, regions: int | Sequence[int], pause: int,
+              purpose: int) -> jax.Array:
+    """``(B, R)`` keys of one block of one level, as the driver draws them.
+
+    Args:
+      seeds: the runs' seeds ``(B,)``.
+      level: the level (from 1).
+      regions: the region count ``R``, or the index each region's keys are folded with.
+      pause: the block's index on the level (from 0; the pause that ends it).
+      purpose: 0 the learning block (:func:`mgap_jax.core.qlearning.learn_batch`), 1 the
+        pause's rollouts (:func:`mgap_jax.core.policy.evaluate_batch`).
+    """
     indices = range(regions) if isinstance(regions, int) else regions
     return jnp.stack(
         [_keys(seeds, level, region, pause, purpose) for region in indices], axis=1
@@ -269,8 +269,8 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     dtype = _dtype(config)
     n_runs, n_regions = len(seeds), len(regions)
     n_actions = 2 * problem.ndim
-    n_vertices = _bucket(max(r.grid.size for r in regions))
-    tables = _region_tables(regions, n_vertices, dtype)
+    n_vertices = ql.padded_size(max(r.grid.size for r in regions))
+    tables = region_tables(regions, dtype)
     learner = ql.GridLearner(_grid_spec(config, problem), tables)
     base = _grid_params(config, problem, level, regions, n_runs, dtype)
     params = _replace_params(base, params) if params else base
@@ -298,7 +298,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
     pause = 0
     while active.any():
         target = np.where(active, np.minimum(episodes + every, budget), episodes)
-        keys = _item_keys(seeds, level, key_index, pause, 0)
+        keys = item_keys(seeds, level, key_index, pause, 0)
         state = learner.learn(params, state, keys, target)
         q_for_policy = state.q
         if policy_source is not None:
@@ -310,7 +310,7 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
                               np.asarray(state.visits), keys, **extra),
                 dtype,
             )
-        pc_keys = _item_keys(seeds, level, key_index, pause, 1)
+        pc_keys = item_keys(seeds, level, key_index, pause, 1)
         evaluation = pc.evaluate_batch(tables, q_for_policy, previous, params.max_steps,
                                        pc_keys, config.pc.rollouts, config.pc.random_actions)
         if hasattr(policy_source, "keep_tables") and config.ga.fallback == "tables":
@@ -398,15 +398,111 @@ def learn_level(config: Config, problem: GridProblem, level: int, regions: list[
 
 def make_region(problem: GridProblem, grid: Grid, parent: int | None, goal_range: float,
                  q0: np.ndarray) -> _Region:
+    """The region of ``grid`` on ``problem``: its physics at the vertices (one
+    :meth:`~mgap_jax.core.problem.GridProblem.features` call), its pseudo-goals at
+    ``goal_range``, its parent region's index and its initial action values ``q0``
+    ``(B, V, 2N)``."""
     features = problem.features(grid.vertices())
+    where = f"{type(problem).__name__}.features"
+    if not isinstance(features, Mapping) or "metric" not in features:
+        raise TypeError(f"{where}: expected a mapping with a 'metric' array, got "
+                        f"{type(features).__name__}")
     metric = np.asarray(features["metric"])
+    if metric.shape != (grid.size,):
+        raise ValueError(f"{where}: expected 'metric' of shape ({grid.size},) (one per point), "
+                         f"got {metric.shape}")
     sink = np.asarray(features.get("sink", np.zeros(grid.size, bool)))
     goal = np.asarray(problem.goal_mask(features, goal_range), bool)
     return _Region(grid=grid, parent=parent, goal=goal, metric=metric, sink=sink, q0=q0)
 
 
 def learnable(region: _Region) -> bool:
+    """Whether a region has both pseudo-goals and other vertices (something to learn)."""
     return bool(region.goal.any() and (~region.goal).any())
+
+
+class LearningInputs(NamedTuple):
+    """The arguments of a level's first learning block, in
+    :func:`mgap_jax.core.qlearning.learn_batch`'s order: ``learn_batch(*inputs)`` learns the
+    block the driver learns first (:func:`learning_inputs`).
+
+    Attributes:
+      spec: :class:`~mgap_jax.core.qlearning.GridSpec` (static).
+      tables: :class:`~mgap_jax.core.qlearning.RegionTables` ``(R, ...)``.
+      params: :class:`~mgap_jax.core.qlearning.GridParams` ``(B, R)``.
+      state: the fresh :class:`~mgap_jax.core.qlearning.GridState` ``(B, R)``.
+      keys: ``(B, R)`` the block's keys (:func:`item_keys`, pause 0, purpose 0).
+      target_episodes: ``(B, R)`` int32, ``min(pc.every, budget.episodes)``.
+    """
+
+    spec: ql.GridSpec
+    tables: ql.RegionTables
+    params: ql.GridParams
+    state: ql.GridState
+    keys: jax.Array
+    target_episodes: jax.Array
+
+
+def learning_inputs(config: Config, problem: GridProblem | None = None, *,
+                    seeds: Sequence[int] | None = None, level: int = 1,
+                    regions: Sequence[_Region] | None = None) -> LearningInputs:
+    """What :func:`learn_level` passes to the compiled learning block, built from public
+    pieces, for calling :func:`mgap_jax.core.qlearning.learn_batch` (and
+    :func:`mgap_jax.core.policy.evaluate_batch`) directly.
+
+    Args:
+      config: the run configuration (``[learning]``, ``[pc] every``, ``[budget]``, ``[run]``).
+      problem: a grid problem (built from ``config`` when omitted).
+      seeds: the runs' seeds (default ``run.seed`` onwards, ``run.seeds`` of them).
+      level: the level (from 1): its random keys, goal range and sink scale.
+      regions: the level's regions (:func:`make_region`); by default the level-1 grid of the
+        problem's box, with zero action values.
+
+    Returns:
+      :class:`LearningInputs`; ``learn_batch(*inputs)`` equals, bitwise, the state after the
+      driver's first block of that level.
+
+    Examples:
+      >>> import mgap_jax
+      >>> from mgap_jax.core import policy, qlearning
+      >>> from mgap_jax.runs import driver
+      >>> config = mgap_jax.preset("thermal-2d").replace(run={"seeds": 2})
+      >>> inputs = driver.learning_inputs(config)
+      >>> state = qlearning.learn_batch(*inputs)
+      >>> previous = jax.numpy.zeros(state.visits.shape, jax.numpy.int32)
+      >>> rollouts = driver.item_keys(config.run.seed + np.arange(2), 1, 1, 0, 1)
+      >>> pause = policy.evaluate_batch(inputs.tables, state.q, previous,
+      ...                               inputs.params.max_steps, rollouts, config.pc.rollouts)
+    """
+    config = with_problem(config, problem)
+    problem = problem if problem is not None else build_problem(config)
+    if not isinstance(problem, GridProblem):
+        raise TypeError(f"problem: expected a GridProblem (the grid learner's), got "
+                        f"{type(problem).__name__}")
+    dtype = _dtype(config)
+    if seeds is None:
+        seeds = [config.run.seed + i for i in range(config.run.seeds)]
+    seeds = [int(v) for v in seeds]
+    n_runs, n_actions = len(seeds), 2 * problem.ndim
+    if regions is None:
+        grid = Grid.make(problem.lower, problem.upper, problem.spacing)
+        regions = [make_region(problem, grid, None, problem.goal_range(level, config.aag.gf),
+                               np.zeros((n_runs, grid.size, n_actions)))]
+    regions = list(regions)
+    tables = region_tables(regions, dtype)
+    learner = ql.GridLearner(_grid_spec(config, problem), tables)
+    q0 = np.zeros((n_runs, len(regions), learner.n_vertices, n_actions))
+    for r, region in enumerate(regions):
+        q0[:, r, : region.grid.size] = region.q0
+    target = np.full((n_runs, len(regions)), min(config.pc.every, config.budget.episodes))
+    return LearningInputs(
+        spec=learner.spec,
+        tables=tables,
+        params=_grid_params(config, problem, level, regions, n_runs, dtype),
+        state=learner.init_state(n_runs, q0, dtype),
+        keys=item_keys(seeds, level, len(regions), 0, 0),
+        target_episodes=jnp.asarray(target, jnp.int32),
+    )
 
 
 # Learning keys that may differ between the runs of one batch: they enter the compiled block as
@@ -443,9 +539,10 @@ def _check_batched_learning(config: Config, learnings: Sequence[Any]) -> None:
                                   f"batch (run {b}); batched keys: {', '.join(BATCHED_LEARNING)}")
 
 
-def _box(problem: Problem):
-    """The level-1 box and spacing of a grid problem; ``None`` for a quantized one (whose
-    arrays :func:`mgap_jax.core.limits.check_run` does not estimate)."""
+def box_of(problem: Problem):
+    """The level-1 box and spacing ``(lower, upper, spacing)`` of a grid problem; ``None`` for
+    a quantized one (whose arrays :func:`mgap_jax.core.limits.check_run` does not
+    estimate)."""
     if isinstance(problem, QuantizedProblem):
         return None
     return problem.lower, problem.upper, problem.spacing
@@ -479,7 +576,8 @@ def run(config: Config, *, problem: Problem | None = None,
 
     Args:
       config: the run configuration.
-      problem: the problem instance (built from ``config.problem`` when omitted).
+      problem: the problem instance (built from ``config.problem`` when omitted; when given,
+        ``config`` needs no ``[problem] name``: :func:`with_problem`).
       seeds: the runs' seeds (default ``run.seed, run.seed + 1, ...``, ``run.seeds`` of them);
         equal seeds draw equal random numbers.
       learning: one :class:`~mgap_jax.config.LearningConfig` per run, differing from
@@ -494,9 +592,10 @@ def run(config: Config, *, problem: Problem | None = None,
       :class:`~mgap_jax.runs.dynamic.DynamicResult`.
     """
     started = time.perf_counter()
+    config = with_problem(config, problem)
     limits.check_run(  # the first level's arrays, before the problem builds tables
         config, runs=config.run.seeds if seeds is None else len(seeds),
-        box=problem_box(config) if problem is None else _box(problem))
+        box=problem_box(config) if problem is None else box_of(problem))
     problem = problem if problem is not None else build_problem(config)
     if isinstance(problem, QuantizedProblem):
         return _run_quantized(config, problem, progress=progress, seeds=seeds,

@@ -55,6 +55,7 @@ def settings(config: Config) -> quantized.QuantizedSettings:
 
     The quantized learner's discount is constant (``learning.gamma``); ``learning.gamma_start``
     and ``gamma_episodes`` are the grid learner's and are not read here.
+    ``learning.items_in_parallel`` is the runs' (``runs_in_parallel``).
     """
     if config.pc.enabled:
         raise ConfigError("pc.enabled: policy comparison does not apply to a quantized dynamic "
@@ -71,6 +72,7 @@ def settings(config: Config) -> quantized.QuantizedSettings:
         epsilon_episodes=learning.epsilon_episodes,
         episodes=config.budget.episodes,
         carry_over=config.aag.carry_over,
+        runs_in_parallel=config.learning.items_in_parallel,
     )
 
 

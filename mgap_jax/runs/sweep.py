@@ -1,7 +1,8 @@
 """Sweeps: the cartesian product of configuration values, times seeds, in as few compiled batches
 as the values allow.
 
-A grid maps configuration keys (``learning.alpha``, or the short ``alpha``) to lists of values.
+A grid maps configuration keys (``learning.alpha``, or the short ``alpha``: :func:`expand_key`,
+the same for ``--grid`` and :func:`sweep`) to lists of values.
 Every grid point is run for every seed. Values of the keys in
 :data:`mgap_jax.runs.driver.BATCHED_LEARNING` (learning rate, discount, exploration, rewards) do not
 change what is compiled: all points that differ only in them are one *group*, learned as one
@@ -79,29 +80,61 @@ def _value(text: str) -> Any:
         return text
 
 
+def expand_key(key: str, *, flag: str = "--grid") -> str:
+    """A grid key in full: ``section.key`` as given, or the section of a short name that
+    belongs to one section only (``alpha`` is ``learning.alpha``, ``gf`` is ``aag.gf``). The
+    command's ``--grid`` and :func:`sweep` both take keys through here.
+
+    Raises:
+      ConfigError: an unknown key, or ``run.seed`` / ``run.seeds`` (the seeds are the
+        sweep's own); the message starts with ``flag`` and the key.
+
+    >>> expand_key("alpha"), expand_key("aag.gf"), expand_key("problem.spacing")
+    ('learning.alpha', 'aag.gf', 'problem.spacing')
+    """
+    short = _short_names()
+    full = short.get(key, key)
+    section, dot, name = full.partition(".")
+    if not dot or section not in _SECTIONS:
+        raise ConfigError(f"{flag} {key}: unknown key (expected section.key such as "
+                          f"learning.alpha, or one of {', '.join(sorted(short))})")
+    if section != "problem":
+        known = config_module.SECTIONS[section].__dataclass_fields__
+        if name not in known:
+            raise ConfigError(f"{flag} {key}: unknown key {full} (expected one of "
+                              f"{', '.join(f'{section}.{k}' for k in sorted(known))})")
+    if full in _NOT_GRID_KEYS:
+        raise ConfigError(f"{flag} {key}: {full} cannot be a grid key: {_NOT_GRID_KEYS[full]}")
+    return full
+
+
+def expand_grid(grid: Mapping[str, Sequence[Any]]) -> dict[str, list[Any]]:
+    """``grid`` with every key in full (:func:`expand_key`), its values as lists; a key given
+    twice (``alpha`` and ``learning.alpha``) is refused."""
+    out: dict[str, list[Any]] = {}
+    for key, values in grid.items():
+        full = expand_key(key)
+        if full in out:
+            raise ConfigError(f"--grid {key}: given twice ({full})")
+        try:
+            if isinstance(values, str | Mapping):
+                raise TypeError
+            out[full] = list(values)
+        except TypeError:
+            raise ConfigError(f"--grid {key}: expected a list of values, got {values!r}") from None
+    return out
+
+
 def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
     """``["alpha=0.01,0.05", "gamma=0.5,0.7"]`` as ``{"learning.alpha": [...], ...}``."""
     grid: dict[str, list[Any]] = {}
-    short = _short_names()
     for item in items:
         key, sep, values = item.partition("=")
         key = key.strip()
         if not sep or not key or not values.strip():
             raise ConfigError(f"--grid: expected KEY=V1,V2,... (e.g. alpha=0.01,0.05), "
                               f"got {item!r}")
-        full = short.get(key, key)
-        section, dot, name = full.partition(".")
-        if not dot or section not in _SECTIONS:
-            raise ConfigError(f"--grid {key}: unknown key (expected section.key such as "
-                              f"learning.alpha, or one of {', '.join(sorted(short))})")
-        if section != "problem":
-            known = config_module.SECTIONS[section].__dataclass_fields__
-            if name not in known:
-                raise ConfigError(f"--grid {key}: unknown key {full} (expected one of "
-                                  f"{', '.join(f'{section}.{k}' for k in sorted(known))})")
-        if full in _NOT_GRID_KEYS:
-            raise ConfigError(f"--grid {key}: {full} cannot be a grid key: "
-                              f"{_NOT_GRID_KEYS[full]}")
+        full = expand_key(key)
         parts = _split_values(values)
         if full in grid:
             raise ConfigError(f"--grid {key}: given twice")
@@ -134,12 +167,18 @@ def points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*grid.values())]
 
 
-def point_config(config: Config, point: Mapping[str, Any]) -> Config:
-    """``config`` with the point's values (validated; errors name the key)."""
+def point_config(config: Config, point: Mapping[str, Any], problem: Any = None) -> Config:
+    """``config`` with the point's values (validated; errors name the key). With ``problem``
+    (a problem instance the sweep was given) the ``[problem]`` table cannot vary."""
     changes: dict[str, dict[str, Any]] = {}
     for key, value in point.items():
         section, _, name = key.partition(".")
         changes.setdefault(section, {})[name] = value
+    if problem is not None and "problem" in changes:
+        name = next(iter(changes["problem"]))
+        raise ConfigError(f"--grid problem.{name}: the problem was given (problem=), so its "
+                          "[problem] table cannot vary; sweep a problem built from the config, "
+                          "or one sweep per problem")
     changed = config.replace(**changes)
     if "problem" in changes:
         limits.check_run(changed, runs=1,  # before the problem builds its tables
@@ -251,24 +290,41 @@ def _share(n_runs: int, index: int, count: int) -> range:
     return range(int(bounds[index]), int(bounds[index + 1]))
 
 
-def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
+def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int | None = None, *,
           out: str | Path | None = None, max_runs: int = MAX_RUNS, force: bool = False,
           progress: Progress | None = None,
           on_group: Callable[[int, int], None] | None = None,
-          on_start: Callable[[int, int], None] | None = None) -> SweepResult:
+          on_start: Callable[[int, int], None] | None = None,
+          problem: Any = None) -> SweepResult:
     """Run every grid point for ``seeds`` seeds (``run.seed`` onwards).
 
-    ``out``: the sweep directory, where finished groups are kept (and found again when the same
-    sweep is rerun). ``on_start(runs, groups)`` is called once the sweep is checked and
-    ``on_group(done, total)`` after each group.
+    Args:
+      config: the base configuration (without ``[problem] name`` when ``problem`` is given).
+      grid: key to values; a key is ``section.key`` or a short name of one section only
+        (``{"alpha": [0.01, 0.1], "gf": [0.2, 0.5]}``, :func:`expand_key`, as ``--grid``).
+      seeds: seeds per grid point (``run.seeds`` by default).
+      out: the sweep directory, where finished groups are kept (and found again when the same
+        sweep is rerun).
+      max_runs, force: more runs than ``max_runs`` are refused unless ``force``.
+      progress: receives every group's level starts and blocks.
+      on_group: called as ``on_group(done, total)`` after each group.
+      on_start: called as ``on_start(runs, groups)`` once the sweep is checked.
+      problem: the problem instance of every point (a problem of your own, not in
+        :data:`mgap_jax.envs.PROBLEMS`); the ``[problem]`` keys cannot then be grid keys.
+
+    Returns:
+      The :class:`~mgap_jax.runs.records.SweepResult` (its ``grid`` keys in full).
+
+    Examples:
+      >>> result = sweep(config, {"alpha": [0.01, 0.1]}, 4, problem=Design())  # doctest: +SKIP
     """
     began = time.perf_counter()
-    grid = {k: list(v) for k, v in grid.items()}
+    config = driver.with_problem(config, problem)
+    if seeds is None:
+        seeds = config.run.seeds
+    grid = expand_grid(grid)
     if not grid or any(not v for v in grid.values()):
         raise ConfigError("--grid: expected at least one value per key (an empty grid)")
-    for key in grid:
-        if key in _NOT_GRID_KEYS:
-            raise ConfigError(f"--grid {key}: cannot be a grid key: {_NOT_GRID_KEYS[key]}")
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= INT32_MAX:
         raise ConfigError(f"--seeds: expected a positive number of seeds (at most "
                           f"{INT32_MAX}), got {seeds}")
@@ -284,7 +340,7 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
     if total_runs > max_runs and not force:
         raise ConfigError(f"--grid: {total_runs} runs exceed --max-runs {max_runs} "
                           "(pass --force to run them)")
-    configs = [point_config(config, p) for p in point_list]
+    configs = [point_config(config, p, problem) for p in point_list]
     order: dict[str, list[int]] = {}
     for i, c in enumerate(configs):
         order.setdefault(_group_key(c), []).append(i)
@@ -292,8 +348,9 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
 
     for members in groups:  # each process learns its share of a group's runs as one batch
         share = -(-len(members) * seeds // processes)
-        limits.check_run(configs[members[0]], runs=share, seeds_key="--seeds",
-                         box=driver.problem_box(configs[members[0]]))
+        box = (driver.problem_box(configs[members[0]]) if problem is None
+               else driver.box_of(problem))
+        limits.check_run(configs[members[0]], runs=share, seeds_key="--seeds", box=box)
     seed_values = [config.run.seed + s for s in range(seeds)]
     leader = index_of_process == 0
     finished = _open_directory(directory, _spec(config, grid, seed_values), len(groups), leader)
@@ -313,7 +370,8 @@ def sweep(config: Config, grid: Mapping[str, Sequence[Any]], seeds: int, *,
             data = {"rows": [], "curves": {}}
             if len(mine):
                 started = time.perf_counter()
-                result = driver.run(group_config, seeds=[run_seeds[b] for b in mine],
+                result = driver.run(group_config, problem=problem,
+                                    seeds=[run_seeds[b] for b in mine],
                                     learning=[learnings[b] for b in mine], progress=progress)
                 group_rows, group_curves = _rows_of(
                     result, [index[b] for b in mine], point_list, [run_seeds[b] for b in mine],
