@@ -57,6 +57,9 @@ __all__ = [
     "MIN_CHUNK",
     "check_chunk",
     "chunk_size",
+    "concrete",
+    "float_dtype",
+    "is_traced",
     "pad_rows",
     "run",
     "sharded",
@@ -85,14 +88,45 @@ def check_chunk(chunk: Any) -> None:
         raise ValueError(f"chunk: expected a positive integer, got {chunk!r}")
 
 
-def chunk_size(chunk: int, total: int) -> int:
+def chunk_size(chunk: int, total: int, traced: bool = False) -> int:
     """Rows per compiled call for a batch of ``total``: ``chunk``, or for a smaller batch the
     next power of two of ``total`` (at least :data:`MIN_CHUNK`, at most ``chunk``), which
-    bounds the number of compilations."""
+    bounds the number of compilations. ``traced`` (a call under ``jax.jit``, ``jax.grad`` or
+    ``jax.vmap``, traced once into its caller's program): a smaller batch is one chunk of its
+    own size, unpadded (padding would only add work to every gradient and every ``vmap``
+    lane)."""
     check_chunk(chunk)
     if total >= chunk:
         return int(chunk)
+    if traced:
+        return max(int(total), 1)
     return max(min(MIN_CHUNK, int(chunk)), 1 << max(total - 1, 0).bit_length())
+
+
+def is_traced(*values: Any) -> bool:
+    """Whether any leaf of ``values`` is a JAX tracer (a call under ``jax.jit``, ``jax.grad``,
+    ``jax.vmap``, ...), whose values are not known on the host."""
+    return any(isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(values))
+
+
+def concrete(value: Any, placeholder: float) -> Any:
+    """``value`` for a host-side check, or, where it is a tracer (its values unknown on the
+    host), an array of its shape filled with ``placeholder``, a value the check accepts: the
+    concrete inputs of a traced call are still checked, and the shapes of all of them."""
+    if isinstance(value, jax.core.Tracer):
+        return np.full(np.shape(value), placeholder)
+    return value
+
+
+def float_dtype(*values: Any) -> np.dtype:
+    """The floating dtype the panel methods compute in for ``values``: JAX's type promotion
+    of the values (Python numbers are weakly typed: they take the default float, float64 under
+    ``jax_enable_x64``, unless an array of another float dtype is among them; integers become
+    the default float), at least float32."""
+    dtype = jnp.result_type(*values)
+    if not jnp.issubdtype(dtype, jnp.inexact):
+        dtype = jnp.result_type(float)
+    return jnp.promote_types(jnp.float32, dtype)
 
 
 def pad_rows(v: np.ndarray) -> np.ndarray:

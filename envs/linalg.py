@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -52,6 +53,13 @@ GMRES_CHECK = 10.0
 def atan2(y: jax.Array, x: jax.Array, scale: float = 1.0, fused: bool = False) -> jax.Array:
     """``scale * atan2(y, x)``, elementwise (``y``, ``x`` broadcast; radians).
 
+    Differentiable (``jax.custom_jvp``): the derivative is the exact one, ``scale (x dy - y dx)
+    / (x^2 + y^2)``, in every dtype (not the polynomial's), and 0 where ``x^2 + y^2`` is 0 (or
+    underflows), where ``atan2`` has none: the panel methods evaluate it at such points (a
+    panel at its own collocation point) and replace the value there, and a NaN derivative would
+    poison the gradient through the untaken branch of that ``where``. The values are those of
+    the function alone.
+
     float32: a polynomial after reduction to ``[0, 1]`` (:data:`ATAN_COEFFICIENTS`; about ten
     times faster than XLA's CPU ``atan2``, which dominated the panel methods' matrix builds, and
     as accurate to float32 round-off, a few 1e-7), with ``scale`` folded into its coefficients
@@ -66,6 +74,12 @@ def atan2(y: jax.Array, x: jax.Array, scale: float = 1.0, fused: bool = False) -
     this is for arguments that never are: the 2-D influence coefficients, products of
     coordinate differences of at least ~1e-7 (or exact zeros). Else the plain divide.
     """
+    return _atan2(y, x, scale, fused)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(2, 3))
+def _atan2(y: jax.Array, x: jax.Array, scale: float, fused: bool) -> jax.Array:
+    """:func:`atan2`'s values."""
     if y.dtype != jnp.float32:
         return scale * jnp.arctan2(y, x)
     k = abs(scale)
@@ -81,6 +95,17 @@ def atan2(y: jax.Array, x: jax.Array, scale: float = 1.0, fused: bool = False) -
     p = jnp.where(ay > ax, k * 0.5 * math.pi - p, p)
     p = jnp.where(x < 0.0, k * math.pi - p, p)
     return jnp.copysign(p, y if scale > 0 else -y)
+
+
+@_atan2.defjvp
+def _atan2_jvp(scale: float, fused: bool, primals: tuple, tangents: tuple) -> tuple:
+    """The exact derivative of :func:`atan2`, 0 where ``x^2 + y^2`` is 0."""
+    y, x = primals
+    dy, dx = tangents
+    squared = x * x + y * y
+    zero = squared == 0.0
+    slope = (x * dy - y * dx) / jnp.where(zero, jnp.ones((), squared.dtype), squared)
+    return _atan2(y, x, scale, fused), jnp.where(zero, jnp.zeros((), slope.dtype), scale * slope)
 
 
 def inverse(a: jax.Array) -> jax.Array:

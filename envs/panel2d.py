@@ -104,8 +104,18 @@ Conventions
   sets, scale the nodes to unit chord (or divide the forces by the chord, and the moments by its
   square). The moment reference points are ``(0, 0)`` and ``(0.25, 0)``. ``alpha`` is in
   degrees, measured from the ``x`` axis; the freestream is ``(cos alpha, sin alpha)``.
-* Dtypes follow the inputs: float32 by default, float64 when ``jax_enable_x64`` is on and an
-  input is float64.
+* Dtypes follow the inputs (:func:`batched.float_dtype`): float32 by default; with
+  ``jax_enable_x64`` on, float64 for float64 inputs and for Python numbers alone (float32
+  arrays keep float32).
+* Differentiable: :func:`coefficients` and :func:`solve` accept tracers (``jax.jit``,
+  ``jax.grad``, ``jax.vmap``). Traced values skip the host-side checks (the concrete inputs
+  are still checked), the default solver is then the direct one (the refinement's
+  ``while_loop`` cannot be reverse-differentiated, and a traced call cannot hand an unsettled
+  system on), and a small traced batch is not padded. Reverse mode is the adjoint of the
+  solve: ``jnp.linalg.solve`` is a ``jax.lax.custom_linear_solve`` that reuses the LU factors
+  for the transposed system, so the factorisation itself is never differentiated; the
+  influence coefficients' ``atan2`` has a derivative of 0 where a panel meets its own
+  collocation point (:func:`linalg.atan2`). Concrete calls compute what they did before.
 * ``atan2`` of the influence coefficients is, in float32, a polynomial after reduction to
   ``[0, 1]`` (:func:`linalg.atan2`; XLA's CPU ``atan2`` took most of the matrix build); float64
   uses ``jnp.arctan2``. Node-to-midpoint vectors are formed from node differences, so that no
@@ -462,14 +472,15 @@ def _plan(airfoil_shape: tuple[int, ...], alpha_shape: tuple[int, ...]) -> _Plan
                  math.prod(shape[d] for d in angle_axes))
 
 
-def _chunk_size(chunk: int, airfoils: int, angles: int, n_panels: int) -> int:
-    """Airfoils per compiled call (:func:`batched.chunk_size`), fewer when each has more angles
-    than panels, so that the per-angle arrays ``(chunk, angles, n)`` stay below the
-    matrices."""
+def _chunk_size(chunk: int, airfoils: int, angles: int, n_panels: int,
+                traced: bool = False) -> int:
+    """Airfoils per compiled call (:func:`batched.chunk_size`; ``traced``: a small traced batch
+    unpadded), fewer when each has more angles than panels, so that the per-angle arrays
+    ``(chunk, angles, n)`` stay below the matrices."""
     batched.check_chunk(chunk)
     if angles > n_panels:
         chunk = max(1, chunk * n_panels // angles)
-    return batched.chunk_size(chunk, airfoils)
+    return batched.chunk_size(chunk, airfoils, traced)
 
 
 def _run(core, inputs: jax.Array, alpha: jax.Array, size: int, plan: _Plan, n_panels: int,
@@ -559,11 +570,11 @@ def solve(nodes: ArrayLike, alpha_deg: ArrayLike = 0.0, *, chunk: int = 128,
     if nodes.ndim < 2 or nodes.shape[-1] != 2 or nodes.shape[-2] < 4:
         raise ValueError(f"nodes: expected shape (..., n + 1, 2) with n >= 3 panels, "
                          f"got {nodes.shape}")
-    dtype = jnp.result_type(jnp.float32, nodes, alpha_deg)
+    dtype = batched.float_dtype(nodes, alpha_deg)
     plan = _plan(nodes.shape[:-2], np.shape(alpha_deg))
     n = nodes.shape[-2] - 1
     flat = nodes.astype(dtype).reshape((plan.airfoils,) + nodes.shape[-2:])
-    size = _chunk_size(chunk, plan.airfoils, plan.angles, n)
+    size = _chunk_size(chunk, plan.airfoils, plan.angles, n, batched.is_traced(nodes, alpha_deg))
     group = _group(solver, size)
     core = partial(_core_nodes, with_cp=with_cp, group=group)
     direct = partial(_core_nodes, with_cp=with_cp) if group else None
@@ -600,7 +611,7 @@ def memory_bytes(n_panels: int, sections: int = 1, *, angles: int = 1, chunk: in
 def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayLike = 0.4,
                  alpha_deg: ArrayLike = 0.0, n_panels: int = 160, *, chunk: int = 128,
                  closed_te: bool = False, with_cp: bool = True, check: bool = True,
-                 solver: str = "refine", devices=None) -> Coefficients:
+                 solver: str | None = None, devices=None) -> Coefficients:
     """Panel solution of NACA 4-digit sections (:mod:`naca`) at angles of attack.
 
     ``thickness`` (% chord), ``camber`` (% chord), ``location`` of maximum camber (fraction of
@@ -611,7 +622,10 @@ def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayL
     validates the section parameters on the host first (:func:`naca.validate`; it needs
     concrete values). The learning problem's state limits are :func:`naca.check_limits`.
 
-    ``solver="refine"`` (the default) sorts the sections by thickness, location and camber and
+    ``solver=None`` (the default) is ``"refine"`` for concrete inputs and ``"direct"`` for traced
+    ones (under ``jax.jit``, ``jax.grad``, ``jax.vmap``; module docstring: the gradient is the
+    adjoint of the direct solve); traced inputs skip ``check``, the concrete ones are checked.
+    ``solver="refine"`` sorts the sections by thickness, location and camber and
     solves each group of 128 neighbours by iterative refinement around the inverse of the
     group's first matrix (:func:`_solve_refined_inverse`; the inverse by Gauss-Jordan
     elimination in XLA operations): neighbouring sections have nearly the same matrix, so a few
@@ -629,14 +643,18 @@ def coefficients(thickness: ArrayLike, camber: ArrayLike = 0.0, location: ArrayL
     one-device program on its chunk). The direct solves (``solver="direct"`` and the
     refinement's fallback) run on the default device.
     """
-    if check:
-        naca.validate(thickness, camber, location, n_panels)
-    dtype = jnp.result_type(jnp.float32, thickness, camber, location, alpha_deg)
+    traced = batched.is_traced(thickness, camber, location, alpha_deg)
+    if check:  # traced values are not known on the host: a value the check accepts for them
+        naca.validate(batched.concrete(thickness, 12.0), batched.concrete(camber, 0.0),
+                      batched.concrete(location, 0.4), n_panels)
+    if solver is None:
+        solver = "direct" if traced else "refine"
+    dtype = batched.float_dtype(thickness, camber, location, alpha_deg)
     t, m, p = jnp.broadcast_arrays(*(jnp.asarray(v, dtype=dtype)
                                      for v in (thickness, camber, location)))
     plan = _plan(t.shape, np.shape(alpha_deg))
     params = jnp.stack([t, m, p], axis=-1).reshape(plan.airfoils, 3)
-    size = _chunk_size(chunk, plan.airfoils, plan.angles, n_panels)
+    size = _chunk_size(chunk, plan.airfoils, plan.angles, n_panels, traced)
     group = _group(solver, size)
     core = partial(_core_naca, n_panels=n_panels, closed_te=closed_te, with_cp=with_cp,
                    group=group)

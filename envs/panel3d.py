@@ -166,7 +166,15 @@ learning metric.
 
 Accuracy and dtypes
 -------------------
-float32 by default, float64 when an input is float64 and ``jax_enable_x64`` is on. ``atan2`` of
+float32 by default, float64 when ``jax_enable_x64`` is on and an input is float64 or the inputs
+are Python numbers (:func:`batched.float_dtype`). Differentiable: traced inputs (``jax.jit``,
+``jax.grad``, ``jax.vmap``) skip the host-side checks, solve directly by default (GMRES's
+``while_loop`` cannot be reverse-differentiated) and take the adjoint of that solve
+(``jnp.linalg.solve``'s ``custom_linear_solve``, the LU factors reused for the transposed
+system); the lengths of collapsed edges and panels and of a Trefftz point paired with itself
+have a derivative of 0 (:func:`_length`), as has ``atan2`` at a panel's own point
+(:func:`linalg.atan2`), so that the ``where`` that replaces those values passes no NaN on.
+Concrete calls compute what they did before. ``atan2`` of
 the float32 influence coefficients is the polynomial of :func:`linalg.atan2`. float32 CL agrees
 with float64 (same inputs) to about 2e-4 on the level-1 grid (3e-5 before the chordwise
 reconstruction, whose moments add round-off); the systems' sensitive equations are the
@@ -252,6 +260,15 @@ class Coefficients(NamedTuple):
 # --------------------------------------------------------------------------- influence
 
 
+def _length(squared: jax.Array) -> jax.Array:
+    """``sqrt(squared)`` of sums of squares, with the derivative 0 (not infinite) where they
+    are 0 (a collapsed edge or panel, a point paired with itself), where the callers replace
+    the value: an infinite derivative there would make the gradient through that ``where``
+    NaN. The same values as ``jnp.sqrt``."""
+    positive = squared > 0.0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+
+
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
@@ -280,13 +297,13 @@ def _panels(corners: jax.Array) -> _Panels:
     """The constants of panels with corners ``(..., N, 4, 3)``."""
     c = [_components(corners[..., k, :]) for k in range(4)]
     area_vector = _cross(_sub(c[2], c[0]), _sub(c[3], c[1]))
-    norm = jnp.sqrt(_dot(area_vector, area_vector))
+    norm = _length(_dot(area_vector, area_vector))
     norm = jnp.where(norm > 0.0, norm, 1.0)  # a collapsed panel (a cap of zero size): no normal
     normal = tuple(v / norm for v in area_vector)
     inward, length = [], []
     for k in range(4):
         edge = _sub(c[(k + 1) % 4], c[k])
-        d = jnp.sqrt(_dot(edge, edge))
+        d = _length(_dot(edge, edge))
         safe = jnp.where(d > 0.0, d, 1.0)
         inward.append(_cross(normal, tuple(v / safe for v in edge)))
         length.append(d)
@@ -394,10 +411,10 @@ def _triangle_constants(corners: list) -> tuple:
     c = tuple(jnp.stack([corner[i] for corner in corners]) for i in range(3))  # (4, ...)
     a, b, d = (tuple(v[np.array(k)] for v in c) for k in zip(*_TRIANGLES, strict=True))
     normal = _cross(_sub(b, a), _sub(d, a))
-    size = jnp.sqrt(_dot(normal, normal))
+    size = _length(_dot(normal, normal))
     normal = tuple(v / jnp.where(size > 0.0, size, 1.0) for v in normal)
     edge = _sub(tuple(v[_EDGES[:, 1]] for v in c), tuple(v[_EDGES[:, 0]] for v in c))
-    length = jnp.sqrt(_dot(edge, edge))
+    length = _length(_dot(edge, edge))
     tangent = tuple(v / jnp.where(length > 0.0, length, 1.0) for v in edge)
     inward = _cross(tuple(v[_EDGES[:, 2]] for v in normal), tangent)
     return normal, tangent, inward, length
@@ -849,7 +866,7 @@ def _trefftz(te: jax.Array, gamma: jax.Array, mirror: bool, at: jax.Array | None
     weights = jnp.asarray(_GAUSS_WEIGHTS, te.dtype)
     points = knots[..., :-1, None, :] + nodes[:, None] * step[..., :, None, :]  # (C, M, g, 2)
     apart = points[..., :, :, None, None, :] - points[..., None, None, :, :, :]
-    separation = jnp.sqrt(jnp.sum(apart * apart, axis=-1))  # (C, M, g, M, g)
+    separation = _length(jnp.sum(apart * apart, axis=-1))  # (C, M, g, M, g)
     row, col = np.arange(m)[:, None], np.arange(m)[None, :]
     far = np.abs(row - col) >= 2
     safe = jnp.where(far[:, None, :, None], separation, 1.0)
@@ -999,16 +1016,22 @@ def _run(core, direct, inputs: tuple, size: int, shape: tuple[int, ...], devices
                                   joined)
 
 
-def _check_solver(solver: str) -> None:
+def _pick_solver(solver: str | None, traced: bool) -> str:
+    """``solver``, checked; ``None``: ``"gmres"`` for concrete inputs, ``"direct"`` for traced
+    ones (GMRES's ``while_loop`` cannot be reverse-differentiated, and a traced call cannot hand
+    an unsettled system to the direct solve)."""
+    if solver is None:
+        return "direct" if traced else "gmres"
     if solver not in SOLVERS:
         raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+    return solver
 
 
 # --------------------------------------------------------------------------- public API
 
 
 def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
-          with_cp: bool = False, solver: str = "gmres", devices=None) -> Coefficients:
+          with_cp: bool = False, solver: str | None = None, devices=None) -> Coefficients:
     """Panel solution of arbitrary wing meshes (:class:`wingmesh.Mesh`).
 
     Parameters
@@ -1024,7 +1047,9 @@ def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
     with_cp : bool
         Also return the surface pressure coefficients.
     solver : str
-        ``"gmres"`` (block-preconditioned GMRES, :func:`_solve_gmres`, falling back to the
+        ``None`` (the default): ``"gmres"`` for concrete inputs, ``"direct"`` for traced ones
+        (module docstring). ``"gmres"`` (block-preconditioned GMRES, :func:`_solve_gmres`,
+        falling back to the
         direct solve for any system it does not settle; runs on every device) or ``"direct"``
         (LU per configuration, LAPACK, on the default device). Both trace under ``jax.jit``
         (with ``check=False`` for :func:`coefficients`), but a traced call cannot hand an
@@ -1040,13 +1065,14 @@ def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
     Coefficients
         Arrays of the broadcast shape ``S`` of ``B`` and ``alpha_deg`` (module docstring).
     """
-    _check_solver(solver)
+    traced = batched.is_traced(mesh.nodes, mesh.area, mesh.chord, mesh.collocation, alpha_deg)
+    solver = _pick_solver(solver, traced)
     nodes = jnp.asarray(mesh.nodes)
     if nodes.ndim < 3 or nodes.shape[-1] != 3 or nodes.shape[-2] < 5 or nodes.shape[-2] % 2 == 0 \
             or nodes.shape[-3] < 2:
         raise ValueError(f"mesh: expected nodes of shape (..., n_span + 1, 2 n_chord + 1, 3) "
                          f"with n_span >= 1 and n_chord >= 2, got {nodes.shape}")
-    dtype = jnp.result_type(jnp.float32, nodes, mesh.area, mesh.chord, alpha_deg)
+    dtype = batched.float_dtype(nodes, mesh.area, mesh.chord, alpha_deg)
     batch = nodes.shape[:-3]
     try:
         shape = tuple(np.broadcast_shapes(batch, np.shape(mesh.area), np.shape(mesh.chord),
@@ -1064,8 +1090,8 @@ def solve(mesh: wingmesh.Mesh, alpha_deg: ArrayLike = 3.0, *, chunk: int = 32,
     fraction = jnp.broadcast_to(fraction, shape + (n_span,)).reshape(total, n_span)
     core = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver=solver)
     direct = partial(_core_mesh, mirror=mesh.mirror, with_cp=with_cp, solver="direct")
-    return _run(core, direct, (flat_nodes, *flat[:3], fraction), batched.chunk_size(chunk, total),
-                shape, devices)
+    return _run(core, direct, (flat_nodes, *flat[:3], fraction),
+                batched.chunk_size(chunk, total, traced), shape, devices)
 
 
 def memory_bytes(n_chord: int, n_span: int, configurations: int = 1, *, chunk: int = 32,
@@ -1093,7 +1119,7 @@ def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
                  dihedral_deg: ArrayLike = 0.0, twist_deg: ArrayLike = 0.0,
                  alpha_deg: ArrayLike = 3.0, n_chord: int = 20, n_span: int = 10,
                  span_spacing: str = "full-cosine", chunk: int = 32, with_cp: bool = False,
-                 check: bool = True, solver: str = "gmres", devices=None) -> Coefficients:
+                 check: bool = True, solver: str | None = None, devices=None) -> Coefficients:
     """Panel solution of the morphing wing of :func:`wingmesh.mesh` (module docstring).
 
     ``span`` (m, tip to tip), ``root_chord``, ``tip_chord`` (m), ``sweep_deg`` (leading edge), the
@@ -1104,17 +1130,23 @@ def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     clustered at the root and the tip (``"full-cosine"``; ``span_spacing`` as :func:`wingmesh.mesh`
     takes it), has 420 panels on the half wing (400 on the surfaces, 20 on the tip cap). The mesh is
     built inside the compiled core, chunk by chunk. ``check`` validates the inputs on the host first
-    (:func:`wingmesh.validate`; it needs concrete values). ``chunk``, ``with_cp``, ``solver`` and
-    ``devices`` as in :func:`solve`.
+    (:func:`wingmesh.validate`; traced values are skipped, the concrete ones checked).
+    ``chunk``, ``with_cp``, ``solver`` and ``devices`` as in :func:`solve`.
     """
-    _check_solver(solver)
     values = (span, root_chord, tip_chord, sweep_deg, *root, *tip, dihedral_deg, twist_deg,
               alpha_deg)
-    if check:
-        wingmesh.validate(span, root_chord, tip_chord, sweep_deg, root=root, tip=tip,
-                          dihedral_deg=dihedral_deg, twist_deg=twist_deg, n_chord=n_chord,
-                          n_span=n_span, span_spacing=span_spacing)
-        alpha = np.asarray(alpha_deg, dtype=np.float64)
+    traced = batched.is_traced(*values)
+    solver = _pick_solver(solver, traced)
+    if check:  # traced values are not known on the host: a value the check accepts for them
+        section = (12.0, 2.0, 0.4)
+        wingmesh.validate(
+            *(batched.concrete(v, ok) for v, ok in zip((span, root_chord, tip_chord, sweep_deg),
+                                                        (10.0, 2.0, 1.0, 0.0), strict=True)),
+            root=_concrete_section(root, section), tip=_concrete_section(tip, section),
+            dihedral_deg=batched.concrete(dihedral_deg, 0.0),
+            twist_deg=batched.concrete(twist_deg, 0.0), n_chord=n_chord, n_span=n_span,
+            span_spacing=span_spacing)
+        alpha = np.asarray(batched.concrete(alpha_deg, 0.0), dtype=np.float64)
         bad = ~(np.abs(alpha) < 90.0)
         if bad.any():
             raise ValueError(f"alpha_deg: expected a magnitude below 90 deg, got "
@@ -1122,7 +1154,7 @@ def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     if span_spacing not in wingmesh.SPACINGS:
         raise ValueError(f"span_spacing: expected one of {', '.join(wingmesh.SPACINGS)}, "
                          f"got {span_spacing!r}")
-    dtype = jnp.result_type(jnp.float32, *values)
+    dtype = batched.float_dtype(*values)
     try:
         shape = tuple(np.broadcast_shapes(*(np.shape(v) for v in values)))
     except ValueError:
@@ -1134,4 +1166,14 @@ def coefficients(span: ArrayLike, root_chord: ArrayLike, tip_chord: ArrayLike,
     options = dict(n_chord=n_chord, n_span=n_span, span_spacing=span_spacing, with_cp=with_cp)
     core = partial(_core_parameters, **options, solver=solver)
     direct = partial(_core_parameters, **options, solver="direct")
-    return _run(core, direct, (params,), batched.chunk_size(chunk, total), shape, devices)
+    return _run(core, direct, (params,), batched.chunk_size(chunk, total, traced), shape,
+                devices)
+
+
+def _concrete_section(section, placeholder: tuple):
+    """A ``root`` / ``tip`` section for the host-side check, its traced entries replaced by
+    the entries of ``placeholder`` (:func:`batched.concrete`); anything but a 3-tuple or list
+    as it is, for the check to refuse."""
+    if not isinstance(section, tuple | list) or len(section) != 3:
+        return section
+    return tuple(batched.concrete(v, ok) for v, ok in zip(section, placeholder, strict=True))

@@ -314,7 +314,8 @@ def test_empty_batch():
 
 @pytest.mark.slow  # about 4.5 s here (2 cores)
 def test_dtypes(x64):
-    assert panel2d.coefficients(12.0, 2.0, 0.4, 1.0, 40).cl.dtype == jnp.float32
+    # Python floats follow jax_enable_x64, as jnp.asarray does; float32 arrays stay float32
+    assert panel2d.coefficients(12.0, 2.0, 0.4, 1.0, 40).cl.dtype == jnp.float64
     assert panel2d.coefficients(np.float32(12.0), 2.0, 0.4, 1.0, 40).cl.dtype == jnp.float32
     r64 = panel2d.coefficients(np.float64(12.0), 2.0, 0.4, 1.0, 40)
     assert r64.cl.dtype == jnp.float64 and r64.cp.dtype == jnp.float64
