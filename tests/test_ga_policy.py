@@ -10,6 +10,7 @@ from mgap_jax import config as config_module
 from mgap_jax.core import basis, controller
 from mgap_jax.core.ga_policy import GAPolicy
 from mgap_jax.core.grids import Grid
+from mgap_jax.report import documents
 from mgap_jax.runs import driver, results, rundir
 
 
@@ -237,8 +238,10 @@ def test_pc_judges_the_policy_source_not_the_tables(bowl):
 
 
 @pytest.mark.slow  # about 54 s on 2 cores with the module's MGAP run
-def test_mgap_run_directory_round_trip(mgap_run, tmp_path):
-    path = rundir.save(mgap_run, tmp_path / "run")
+def test_mgap_run_directory_round_trip(mgap_run, bowl, tmp_path):
+    # the report is the report layer's, attached by the caller as the command attaches it
+    path = rundir.save(mgap_run, tmp_path / "run",
+                       attach=documents.attach(problem=bowl, figures=False))
     loaded = rundir.load(path)
     for a, b in zip(loaded.regions, mgap_run.regions, strict=True):
         np.testing.assert_array_equal(a.q_approx, b.q_approx)

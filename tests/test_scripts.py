@@ -22,9 +22,9 @@ def _script(name: str, *args: str) -> str:
     return out.stdout
 
 
-def test_every_script_is_listed_in_the_readme_and_tested_here():
+def test_every_script_is_listed_in_the_readme_and_tested():
     listed = (ROOT / "scripts" / "README.md").read_text()
-    tested = Path(__file__).read_text()
+    tested = "\n".join(p.read_text() for p in sorted(Path(__file__).parent.glob("test_*.py")))
     for path in sorted((ROOT / "scripts").glob("*.py")):
         assert f"`{path.name}`" in listed, path.name
         assert f'"{path.name}"' in tested or path.name == "publish_reproduction.py", path.name
