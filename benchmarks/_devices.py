@@ -8,6 +8,7 @@ anything imports JAX.
 from __future__ import annotations
 
 import os
+import platform
 import sys
 
 import mgap_jax
@@ -30,3 +31,17 @@ def force_cpu_devices() -> None:
         os.environ["XLA_FLAGS"] = (
             f"{flags} --xla_force_host_platform_device_count={devices_from_argv()}".strip())
     mgap_jax.configure()
+
+
+def machine() -> dict:
+    """The machine a benchmark ran on, for its JSON: processor, CPU model and count, platform."""
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f
+                          if line.startswith("model name")), "")
+    except OSError:
+        pass
+    return dict(processor=platform.processor(), cpu_model=model, cpu_count=os.cpu_count(),
+                machine=platform.machine(), platform=platform.platform(),
+                python=platform.python_version())

@@ -36,14 +36,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import statistics
 import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from _devices import force_cpu_devices
+from _devices import force_cpu_devices, machine
 
 force_cpu_devices()  # before JAX starts: one CPU device per core, so that the batch can
 # use every core
@@ -287,17 +286,6 @@ def rate(timing):
                                                    strict=True))
 
 
-def machine():
-    model = ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next((line.split(":", 1)[1].strip() for line in f
-                          if line.startswith("model name")), "")
-    except OSError:
-        pass
-    return dict(processor=platform.processor(), cpu_model=model, cpu_count=os.cpu_count(),
-                machine=platform.machine(), platform=platform.platform(),
-                python=platform.python_version())
 
 
 def main(argv=None) -> dict:
