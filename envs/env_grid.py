@@ -31,6 +31,7 @@ In live mode a reset draws vertices uniformly until one is not a goal (at most
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -173,6 +174,20 @@ class GridEnvState(NamedTuple):
     found: jax.Array
 
 
+def checked_level(level, levels: int) -> int:
+    """``level`` as an int in ``1..levels`` (the preset's AAG levels), else a one-line
+    ``ValueError`` naming it."""
+    if isinstance(level, bool) or not isinstance(level, int | np.integer) or not (
+            1 <= int(level) <= levels):
+        raise ValueError(f"level: expected an integer from 1 to {levels} (the preset's AAG "
+                         f"levels), got {level!r}")
+    return int(level)
+
+
+#: Vertices a grid environment may have: its flat vertex index is an int32.
+MAX_VERTICES = 2**31 - 1
+
+
 def max_steps_default(shape: tuple[int, ...]) -> int:
     """The learner's episode length, ``4 * sum(shape)`` (``learning.max_steps = 0``)."""
     return 4 * int(sum(shape))
@@ -235,6 +250,11 @@ class GridEnvironment(Environment):
         self.sink = sink
         if not live and params.table is None:
             raise ValueError("params.table: a table environment needs the table of the grid")
+        vertices = math.prod(params.shape)
+        if vertices > MAX_VERTICES:
+            raise ValueError(f"{name}: the grid {params.shape} has {vertices:,} vertices, more "
+                             f"than its int32 index addresses ({MAX_VERTICES:,}): choose a "
+                             "coarser level or a smaller box")
 
     # ------------------------------------------------------------------ the grid
 

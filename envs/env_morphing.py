@@ -33,7 +33,7 @@ import numpy as np
 from mgap_jax.core.grids import Grid
 
 from . import airfoil, panel2d, panel3d, wing
-from .env_grid import GridEnvironment, GridEnvParams, max_steps_default
+from .env_grid import GridEnvironment, GridEnvParams, checked_level, max_steps_default
 from .env_thermal import load_preset
 from .environment import register
 
@@ -212,8 +212,8 @@ def _environment(name, problem, params, grid, coefficients, physics_mode):
     options = dict(metric=problem.metric_name, conditions=conditions, reward=problem.reward,
                    point_coefficients=batched_over_vmap(coefficients))
     if physics_mode == "table":
+        probe = GridEnvironment(name, params, coefficients, live=True, **options)  # checks grid
         table = problem.coefficients(grid.vertices())  # the problem's cached table
-        probe = GridEnvironment(name, params, coefficients, live=True, **options)
         params = dataclasses.replace(params, table=probe.table_of(
             {k: np.asarray(v, np.float32) for k, v in table.items()}, params))
     env = GridEnvironment(name, params, coefficients, live=physics_mode == "live", **options)
@@ -249,7 +249,7 @@ def make_airfoil(physics: str = "table", level: int | None = None,
     _check(physics)
     config = load_preset(preset)
     built = airfoil.build({**config.problem, **problem})
-    level = config.aag.levels if level is None else int(level)
+    level = config.aag.levels if level is None else checked_level(level, config.aag.levels)
     c = built.config
     phys = AirfoilPhysics(thickness=jnp.asarray(c.thickness, _F),
                           camber=jnp.asarray(c.camber, _F),
@@ -281,10 +281,11 @@ def make_wing(physics: str = "table", level: int = 1, max_steps: int | None = No
                        dihedral=jnp.asarray(c.dihedral, _F), twist=jnp.asarray(c.twist, _F),
                        alpha=jnp.asarray(c.alpha, _F), states=tuple(c.states),
                        n_chord=int(built.n_chord), n_span=int(built.n_span))
-    params, grid = _grid_params(built, config, int(level), phys, max_steps, boundary_reward,
+    level = checked_level(level, config.aag.levels)
+    params, grid = _grid_params(built, config, level, phys, max_steps, boundary_reward,
                                 goal_reward)
     env, params = _environment("wing", built, params, grid, wing_coefficients, physics)
-    env.level = int(level)
+    env.level = level
     return env, params
 
 

@@ -31,7 +31,7 @@ from mgap_jax import configs
 from mgap_jax.core.grids import Grid
 
 from . import thermal, updraft
-from .env_grid import GridEnvironment, GridEnvParams, max_steps_default
+from .env_grid import GridEnvironment, GridEnvParams, checked_level, max_steps_default
 from .environment import register
 
 __all__ = ["ThermalPhysics", "load_preset", "make_thermal", "thermal_coefficients"]
@@ -120,9 +120,7 @@ def make_thermal(dims: int = 2, physics: str = "live", level: int | None = None,
     raw = {**config.problem, **problem, "dims": dims}
     built = thermal.build(raw)
     gf = config.aag.gf
-    level = config.aag.levels if level is None else int(level)
-    if level < 1:
-        raise ValueError(f"level: expected a level >= 1, got {level}")
+    level = config.aag.levels if level is None else checked_level(level, config.aag.levels)
     spacing = tuple(h * gf ** (level - 1) for h in built.spacing)
     grid = Grid.make(built.lower, built.upper, spacing)
     learning = config.learning

@@ -362,3 +362,24 @@ def test_updraft_vmap_script(capsys):
     assert peaks[(3.5, 1401.0)] > peaks[(2.56, 1401.0)] > peaks[(1.5, 1401.0)] > 0
     np.testing.assert_allclose(peaks[(3.5, 1401.0)] / peaks[(1.5, 1401.0)], 3.5 / 1.5,
                                rtol=1e-5)
+
+
+@pytest.mark.parametrize("name, overrides", [
+    ("thermal-2d", {"level": 9}), ("thermal-3d", {"level": 0}), ("airfoil", {"level": 1.5}),
+    ("wing", {"level": 4}), ("pendulum", {"level": 7}), ("airfoil", {"physics": "both"}),
+    ("nope", {}),
+])
+def test_make_refuses_bad_settings_in_one_line(name, overrides):
+    with pytest.raises(ValueError) as caught:
+        make(name, **overrides)
+    message = str(caught.value)
+    assert "\n" not in message
+    assert message.split(":")[0] in ("level", "physics", "environment")
+
+
+def test_a_grid_beyond_int32_indices_is_refused_before_it_is_built():
+    # the finest 2 m level of a 200 km square: 100,001^2 vertices > 2**31 - 1 (its flat index
+    # would wrap around silently)
+    with pytest.raises(ValueError, match=r"thermal-2d: the grid \(100001, 100001\) has "
+                                         r"10,000,200,001 vertices, more than its int32"):
+        make("thermal-2d", x=[0.0, 2e5], y=[0.0, 2e5])
