@@ -242,6 +242,7 @@ def test_thermal_2d_conformance(physics):
         np.testing.assert_array_equal(np.asarray(params.table.sink), features["sink"])
 
 
+@pytest.mark.slow  # about 10 s on 2 cores
 def test_thermal_live_and_table_agree_and_3d():
     live, p_live = make("thermal-2d", physics="live", level=1)
     table, p_table = make("thermal-2d", physics="table", level=1)
@@ -294,6 +295,7 @@ def live_table_agree(live, p_live, table, p_table, n=16, atol=1e-5):
                                atol=2 * atol * max(1.0, np.abs(metric).max()))
 
 
+@pytest.mark.slow  # about 12 s on 2 cores
 def test_airfoil_table_conformance_and_live_agreement():
     env, params = make("airfoil", level=1, max_steps=30, cache=False)
     assert env.num_actions == 4 and params.shape == (17, 11)

@@ -62,6 +62,7 @@ def test_lambda_returns_match_a_loop():
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow  # about 9 s on 2 cores
 def test_training_is_one_compiled_call_of_finite_losses():
     env, params = pqn.make_env("pendulum")
     config = replace(pqn.Config(), total_steps=3 * 8 * 4, num_envs=8, rollout=4, epochs=1,
