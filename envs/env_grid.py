@@ -188,6 +188,50 @@ def checked_level(level, levels: int) -> int:
 MAX_VERTICES = 2**31 - 1
 
 
+def compacted(reset_env: Callable, fraction: float = 1 / 8) -> Callable:
+    """``resets(done, key, params)``: ``reset_env(key, params)`` which, under :func:`jax.vmap`
+    over environments, computes the resets of the lanes that are ``done`` only.
+
+    Up to ``ceil(fraction * B)`` done lanes of a batch of ``B`` are gathered and reset together
+    (the others' outputs are zeros: :meth:`Environment.step` never takes them); when more are
+    done, every lane is reset, as without it. Each lane's reset depends on its own key only, so
+    the resets taken are the same numbers either way. For environments whose reset is dear (the
+    live panel methods, where a reset draws until it finds a start that is not a goal, and
+    every draw is a solve).
+    """
+
+    @jax.custom_batching.custom_vmap
+    def resets(done, key, params):
+        del done
+        return reset_env(key, params)
+
+    @resets.def_vmap
+    def rule(axis_size, in_batched, done, key, params):
+        done_batched, key_batched, params_batched = in_batched
+        key = key if key_batched else jnp.broadcast_to(key, (axis_size,) + key.shape)
+        params_axes = jax.tree_util.tree_map(lambda b: 0 if b else None, params_batched)
+        every = jax.vmap(reset_env, in_axes=(0, params_axes))
+        shapes = jax.eval_shape(every, key, params)
+        if not done_batched:
+            return every(key, params), jax.tree_util.tree_map(lambda _: True, shapes)
+        capacity = max(1, math.ceil(fraction * axis_size))
+
+        def some():
+            lanes = jnp.nonzero(done, size=capacity, fill_value=0)[0]
+            picked = jax.tree_util.tree_map(lambda x, b: x[lanes] if b else x, params,
+                                            params_batched)
+            out = jax.vmap(reset_env, in_axes=(0, params_axes))(key[lanes], picked)
+            # a lane repeated by the fill value gets its own reset again
+            return jax.tree_util.tree_map(
+                lambda v, shape: jnp.zeros(shape.shape, shape.dtype).at[lanes].set(v),
+                out, shapes)
+
+        out = jax.lax.cond(jnp.sum(done) <= capacity, some, lambda: every(key, params))
+        return out, jax.tree_util.tree_map(lambda _: True, shapes)
+
+    return resets
+
+
 def max_steps_default(shape: tuple[int, ...]) -> int:
     """The learner's episode length, ``4 * sum(shape)`` (``learning.max_steps = 0``)."""
     return 4 * int(sum(shape))
@@ -219,6 +263,9 @@ class GridEnvironment(Environment):
         Evaluate the physics inside the step (else read ``params.table``).
     sink : str, optional
         The coefficient that flags the uniform sink (thermals).
+    compact_resets : bool
+        Live physics only: under a vmap, compute the resets of the environments that are done
+        only (:func:`compacted`), for physics whose every draw is dear (the panel methods).
 
     Attributes
     ----------
@@ -237,7 +284,8 @@ class GridEnvironment(Environment):
 
     def __init__(self, name: str, params: GridEnvParams, coefficients: Callable,
                  metric: str, conditions: tuple[tuple[str, str], ...], reward: str, live: bool,
-                 point_coefficients: Callable | None = None, sink: str | None = None):
+                 point_coefficients: Callable | None = None, sink: str | None = None,
+                 compact_resets: bool = False):
         self.name = name
         self._params = params
         self.coefficients = coefficients
@@ -248,6 +296,8 @@ class GridEnvironment(Environment):
         self.spec = qlearning.GridSpec(reward=reward)
         self.live = bool(live)
         self.sink = sink
+        if compact_resets and live:
+            self.resets = compacted(self.reset_env)
         if not live and params.table is None:
             raise ValueError("params.table: a table environment needs the table of the grid")
         vertices = math.prod(params.shape)

@@ -216,7 +216,8 @@ def _environment(name, problem, params, grid, coefficients, physics_mode):
         table = problem.coefficients(grid.vertices())  # the problem's cached table
         params = dataclasses.replace(params, table=probe.table_of(
             {k: np.asarray(v, np.float32) for k, v in table.items()}, params))
-    env = GridEnvironment(name, params, coefficients, live=physics_mode == "live", **options)
+    env = GridEnvironment(name, params, coefficients, live=physics_mode == "live",
+                          compact_resets=True, **options)
     env.problem = problem
     return env, params
 

@@ -159,11 +159,18 @@ class Environment:
         else:
             key_step, key_reset = jax.random.split(key)
         obs_st, state_st, reward, done, info = self.step_env(key_step, state, action, params)
-        obs_re, state_re = self.reset_env(key_reset, params)
+        obs_re, state_re = self.resets(done, key_reset, params)
         state_re = self.carry_over(state_re, state_st)
         state = jax.tree_util.tree_map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
         obs = jnp.where(done, obs_re, obs_st)
         return obs, state, reward, done, info
+
+    def resets(self, done, key: jax.Array, params):
+        """The :meth:`reset_env` that :meth:`step` takes where ``done``. By default the reset of
+        every environment (gymnax's auto-reset); an environment whose reset is dear overrides
+        it to compute only the resets that are used (its other lanes are then unspecified)."""
+        del done
+        return self.reset_env(key, params)
 
     def carry_over(self, reset_state, stepped_state):
         """The reset state with what outlives an episode taken from the stepped state (nothing,

@@ -5,7 +5,9 @@ and the live and table physics against each other."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 
 import jax
@@ -385,3 +387,34 @@ def test_a_grid_beyond_int32_indices_is_refused_before_it_is_built():
     with pytest.raises(ValueError, match=r"thermal-2d: the grid \(100001, 100001\) has "
                                          r"10,000,200,001 vertices, more than its int32"):
         make("thermal-2d", x=[0.0, 2e5], y=[0.0, 2e5])
+
+
+@pytest.mark.slow  # about 20 s on 2 cores: two live rollouts compile the panel method
+def test_compacted_resets_give_the_rollout_of_resetting_every_lane():
+    # the live airfoil resets only the lanes that are done (envs.env_grid.compacted); with
+    # staggered episode clocks both its paths run (few lanes done: gathered; more than an
+    # eighth: every lane), and the rollout must equal gymnax's reset of every lane, bitwise
+    env, params = make("airfoil", physics="live", level=1, max_steps=7, cache=False,
+                       n_panels=40)
+    plain = copy.copy(env)
+    plain.resets = functools.partial(Environment.resets, plain)
+    batch, steps = 16, 24
+    keys = jax.random.split(jax.random.key(5), batch)
+    _, start = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    start = start._replace(time=jnp.arange(batch, dtype=jnp.int32) % 7)
+    actions = jax.random.randint(jax.random.key(6), (steps, batch), 0, env.num_actions)
+    step_keys = jax.random.split(jax.random.key(7), steps * batch).reshape(steps, batch)
+
+    def rollout(e):
+        def body(state, xs):
+            k, a = xs
+            obs, state, reward, done, _ = jax.vmap(e.step, in_axes=(0, 0, 0, None))(
+                k, state, a, params)
+            return state, (obs, reward, done, state.cell, state.metric)
+        return jax.jit(lambda s: jax.lax.scan(body, s, (step_keys, actions)))(start)
+
+    (_, got), (_, want) = rollout(env), rollout(plain)
+    counts = np.asarray(want[2]).sum(axis=1)  # lanes done per step; capacity ceil(16 / 8)
+    assert np.any((counts >= 1) & (counts <= 2)) and counts.max() > 2  # both paths taken
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
