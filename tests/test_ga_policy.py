@@ -32,7 +32,7 @@ def _padded(q_regions, n_vertices):
 
 
 def _keys(n_runs, n_regions=1):
-    return driver._item_keys(list(range(n_runs)), 1, n_regions, 0, 0)
+    return driver.item_keys(list(range(n_runs)), 1, n_regions, 0, 0)
 
 
 @pytest.mark.slow  # about 25 s on 2 cores

@@ -234,7 +234,7 @@ def test_a_run_evaluates_every_pause_and_the_final_success_with_random_actions()
     )
     q = np.zeros((2, 1, n, 4), np.float32)
     q[:, 0, : region.grid.size] = region.q
-    keys = driver._item_keys(result.seeds, 1, 1, 1, 1)  # level 1, region 0, pause 1, rollouts
+    keys = driver.item_keys(result.seeds, 1, 1, 1, 1)  # level 1, region 0, pause 1, rollouts
     args = (tables, jnp.asarray(q), jnp.zeros((2, 1, n), jnp.int32),
             jnp.full((2, 1), region.max_steps, jnp.int32), keys, 400)
     noisy = np.asarray(pc.evaluate_batch(*args, 0.5).success, np.float64)[:, 0]
