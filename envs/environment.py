@@ -23,6 +23,7 @@ The names :data:`ENVIRONMENTS` are registered by the modules :mod:`env_pendulum`
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
 
@@ -111,9 +112,10 @@ class Box:
 # ----------------------------------------------------------------------------- the base class
 
 
-class Environment:
+class Environment(ABC):
     """The base class: subclasses set :attr:`name` and implement :attr:`default_params`,
-    :meth:`reset_env`, :meth:`step_env`, :meth:`action_space` and :meth:`observation_space`.
+    :meth:`reset_env`, :meth:`step_env`, :meth:`action_space` and :meth:`observation_space`
+    (abstract: a subclass missing one cannot be built).
 
     Attributes
     ----------
@@ -127,9 +129,9 @@ class Environment:
     deterministic: bool = False
 
     @property
+    @abstractmethod
     def default_params(self):
         """The parameters :func:`make` gave (a frozen dataclass registered as a pytree)."""
-        raise NotImplementedError
 
     @property
     def num_actions(self) -> int:
@@ -178,21 +180,21 @@ class Environment:
         del stepped_state
         return reset_state
 
+    @abstractmethod
     def reset_env(self, key: jax.Array, params):
         """``(obs, state)`` of a new episode."""
-        raise NotImplementedError
 
+    @abstractmethod
     def step_env(self, key: jax.Array, state, action, params):
         """``(obs, state, reward, done, info)`` of one step, without the reset."""
-        raise NotImplementedError
 
+    @abstractmethod
     def action_space(self, params=None) -> Discrete:
         """The actions (:class:`Discrete`)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def observation_space(self, params=None) -> Box:
         """The observations (:class:`Box`)."""
-        raise NotImplementedError
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
